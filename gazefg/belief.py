@@ -1,0 +1,88 @@
+"""The belief interface every estimator implements (see DESIGN.md).
+
+A belief is over landmark positions; whatever it keeps inside (per-landmark blocks, a joint state, a
+factor graph), it answers in the *current robot frame*. It owns its mutual-information reward: the
+policy asks it what an observation would be worth, and the live belief is never changed by asking.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .errors import EstimatorError
+from .rig import Rig
+from .types import Control, Observation
+
+__all__ = ["Belief", "BeliefBase", "as_prior"]
+
+
+@runtime_checkable
+class Belief(Protocol):
+    """What the loop, the navigator and the policies need from an estimator."""
+
+    def predict(self, control: Control, dt: float) -> None:
+        """Propagate the belief through one step of motion ``control`` held for ``dt`` seconds."""
+
+    def update(self, observations: Sequence[Observation]) -> None:
+        """Fold in this step's observations (robot frame); an empty sequence changes nothing."""
+
+    def landmarks(self) -> tuple[np.ndarray, np.ndarray]:
+        """Landmark means (N, 2), m, and covariances (N, 2, 2), m², in the current robot frame."""
+
+    def entropy(self) -> float:
+        """Differential entropy of the landmark belief, nats."""
+
+    def information_gain(
+        self, landmark: int, mode: str, rig: Rig, samples: int, rng: np.random.Generator
+    ) -> float:
+        """Monte-Carlo mutual information (nats) between landmark ``landmark`` and the observation
+        that ``mode`` would give from the belief as it stands, estimated with ``samples`` draws."""
+
+    def information_gains(
+        self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        """:meth:`information_gain` for several landmarks and every mode of ``rig`` at once, with the
+        same draws shared across modes; shape (len(landmarks), M), nats."""
+
+    def copy(self) -> Belief:
+        """An independent copy: changing it never changes this belief."""
+
+
+class BeliefBase:
+    """Shared behaviour of estimators: the one-mode gain is a column of the all-modes gain."""
+
+    def information_gains(
+        self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
+    ) -> np.ndarray:  # pragma: no cover - every estimator overrides it
+        raise NotImplementedError
+
+    def information_gain(
+        self, landmark: int, mode: str, rig: Rig, samples: int, rng: np.random.Generator
+    ) -> float:
+        column = rig.mode_index(mode)
+        return float(self.information_gains([landmark], rig, samples, rng)[0, column])
+
+
+def as_prior(means: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Check and copy a landmark prior: means (N, 2), m; symmetric positive-definite covs (N, 2, 2), m².
+
+    Raises:
+        EstimatorError: naming the first landmark whose prior is unusable.
+    """
+    means = np.array(means, dtype=float)
+    covs = np.array(covs, dtype=float)
+    if means.ndim != 2 or means.shape[1] != 2 or len(means) < 1:
+        raise EstimatorError(f"prior means must have shape (N, 2) with N >= 1, got {means.shape}")
+    if covs.shape != (len(means), 2, 2):
+        raise EstimatorError(f"prior covariances must have shape ({len(means)}, 2, 2), got {covs.shape}")
+    for j, (m, c) in enumerate(zip(means, covs)):
+        if not (np.all(np.isfinite(m)) and np.all(np.isfinite(c))):
+            raise EstimatorError(f"prior of landmark {j + 1} holds a non-finite number: mean {m}, cov {c.tolist()}")
+        if not np.allclose(c, c.T, atol=1e-12) or np.linalg.eigvalsh(c)[0] <= 0.0:
+            raise EstimatorError(
+                f"prior covariance of landmark {j + 1} must be symmetric positive definite, got {c.tolist()}"
+            )
+    return means, covs

@@ -1,0 +1,38 @@
+"""The package's exceptions: one base class, a few kinds, messages that say what and where.
+
+Anything a user can cause (a config, a file, a device, a bad number in a belief) raises one of these;
+the CLI prints the message as one line and exits non-zero, without a traceback.
+"""
+
+from __future__ import annotations
+
+__all__ = ["GazefgError", "ConfigError", "EstimatorError", "DeviceError", "StudyError"]
+
+
+class GazefgError(Exception):
+    """Base class of every error gazefg raises on purpose."""
+
+
+class ConfigError(GazefgError, ValueError):
+    """A config or scenario file is missing, malformed, or holds a bad value.
+
+    The message names the file, the key (dotted path) and what is allowed.
+    """
+
+    def __init__(self, message: str, *, file: str | None = None, key: str | None = None):
+        self.file = file
+        self.key = key
+        where = ": ".join(part for part in (file, key) if part)
+        super().__init__(f"{where}: {message}" if where else message)
+
+
+class EstimatorError(GazefgError, ValueError):
+    """An estimator was given, or arrived at, an unusable belief (NaN, non-PSD covariance, ...)."""
+
+
+class DeviceError(GazefgError, RuntimeError):
+    """A device (camera, servo, base) failed or stopped answering."""
+
+
+class StudyError(GazefgError, RuntimeError):
+    """A study cannot run as asked (output directory conflicts, resume mismatch, ...)."""

@@ -1,0 +1,116 @@
+"""The paper's estimator: one filterpy EKF per landmark, in the robot frame, landmarks independent."""
+
+from __future__ import annotations
+
+import copy as _copy
+from collections.abc import Sequence
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from ..belief import BeliefBase, as_prior
+from ..errors import EstimatorError
+from ..models import effective_control_cov, bearing, bearing_jacobian, gaussian_entropy, transition, transition_jacobians, wrap_angle
+from ..reward import landmark_information_gains
+from ..rig import Rig
+from ..types import Control, Observation
+
+__all__ = ["EkfBelief"]
+
+_EYE2 = np.eye(2)
+
+
+class _LandmarkFilter(ExtendedKalmanFilter):
+    """filterpy's EKF with SPEC.md's landmark transition as its state prediction.
+
+    ``predict(u)`` takes ``u = (v, ω, dt)``; ``F`` and ``Q`` must be set for that step beforehand.
+    """
+
+    def predict_x(self, u=0) -> None:
+        v, omega, dt = u
+        self.x = transition(self.x, v, omega, dt)
+
+
+def _angle_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return wrap_angle(np.subtract(a, b))
+
+
+class EkfBelief(BeliefBase):
+    """Independent EKFs, one per landmark, in the current robot frame (the paper, SPEC.md).
+
+    Args:
+        prior_means: landmark means at the start, robot frame, shape (N, 2), m.
+        prior_covs: their covariances, shape (N, 2, 2), m².
+        control_cov: control noise covariance Q = diag(σv², σω²), shape (2, 2), (m/s)² and (rad/s)².
+
+    Attributes:
+        filters: the N filterpy ``ExtendedKalmanFilter`` objects (``x`` (2,), ``P`` (2, 2)).
+    """
+
+    def __init__(self, prior_means: np.ndarray, prior_covs: np.ndarray, control_cov: np.ndarray = np.diag([0.01, 0.01])):
+        means, covs = as_prior(prior_means, prior_covs)
+        self.control_cov = np.array(control_cov, dtype=float).reshape(2, 2)
+        self.filters: list[_LandmarkFilter] = []
+        for m, c in zip(means, covs):
+            kf = _LandmarkFilter(dim_x=2, dim_z=2)
+            kf.x, kf.P = m, c  # 1-D x keeps filterpy's residuals 1-D (notes/estimators.md)
+            self.filters.append(kf)
+
+    # --- the live belief -------------------------------------------------------------------------
+    def predict(self, control: Control, dt: float) -> None:
+        v, omega = control
+        means = np.array([kf.x for kf in self.filters])
+        F_s, F_u = transition_jacobians(means, v, omega, dt)
+        Q = F_u @ effective_control_cov(v, omega, self.control_cov) @ np.swapaxes(F_u, -1, -2)
+        for kf, Q_j in zip(self.filters, Q):
+            kf.F, kf.Q = F_s, Q_j
+            kf.predict(u=(v, omega, dt))
+
+    def update(self, observations: Sequence[Observation]) -> None:
+        for obs in observations:
+            if not 0 <= obs.landmark < len(self.filters):
+                raise EstimatorError(
+                    f"observation of landmark index {obs.landmark}, but the belief tracks {len(self.filters)}"
+                )
+            kf = self.filters[obs.landmark]
+            if obs.kind == "stereo":
+                kf.update(obs.value, lambda x: _EYE2, lambda x: x, R=obs.noise)
+            else:
+                o = obs.origin
+                kf.update(
+                    obs.value,
+                    lambda x: bearing_jacobian(x, o),
+                    lambda x: np.atleast_1d(bearing(x, o)),
+                    R=obs.noise,
+                    residual=_angle_residual,
+                )
+            if not (np.all(np.isfinite(kf.x)) and np.all(np.isfinite(kf.P))):
+                raise EstimatorError(
+                    f"EKF of landmark {obs.landmark + 1} became non-finite after a {obs.kind} "
+                    f"observation {obs.value.tolist()} (noise {obs.noise.tolist()})"
+                )
+
+    def landmarks(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([kf.x for kf in self.filters]), np.array([kf.P for kf in self.filters])
+
+    def entropy(self) -> float:
+        return float(np.sum(gaussian_entropy(np.array([kf.P for kf in self.filters]))))
+
+    # --- what-ifs --------------------------------------------------------------------------------
+    def information_gains(
+        self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        idx = list(landmarks)
+        means, covs = self.landmarks()
+        return landmark_information_gains(means[idx], covs[idx], rig, samples, rng)
+
+    def copy(self) -> EkfBelief:
+        # filterpy rebinds x and P on every predict/update (never writes into them), so a shallow
+        # copy of each filter with its own x and P is independent and ~10x cheaper than deepcopy.
+        new = _copy.copy(self)
+        new.filters = []
+        for kf in self.filters:
+            twin = _copy.copy(kf)
+            twin.x, twin.P = kf.x.copy(), kf.P.copy()
+            new.filters.append(twin)
+        return new

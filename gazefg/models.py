@@ -1,0 +1,144 @@
+"""SPEC.md's models as pure, vectorised functions: motion, landmark transition, sensors, Jacobians.
+
+Shapes: points are ``(..., 2)`` arrays in the robot frame (m); any leading dimensions (landmarks,
+samples, ...) broadcast. Controls are scalars ``v`` (m/s) and ``omega`` (rad/s) held for ``dt`` (s).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "wrap_angle",
+    "displacement",
+    "transition",
+    "transition_jacobians",
+    "pose_step",
+    "to_robot_frame",
+    "to_world_frame",
+    "stereo",
+    "stereo_jacobian",
+    "bearing",
+    "bearing_jacobian",
+    "gaussian_entropy",
+    "effective_control_cov",
+]
+
+
+def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
+    """Wrap angles to [-π, π)."""
+    return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def displacement(v: float, omega: float, dt: float) -> tuple[float, float, float]:
+    """The robot's motion over one step, expressed in the *new* robot frame.
+
+    Forward ``v·dt`` along the old heading, then a rotation by ``omega·dt``. Returns
+    ``(Δx, Δy, Δθ) = (v·dt·cos(ω·dt), −v·dt·sin(ω·dt), ω·dt)``; the minus sign is the old origin's
+    offset seen from the rotated frame (SPEC.md).
+    """
+    dth = omega * dt
+    return v * dt * np.cos(dth), -v * dt * np.sin(dth), dth
+
+
+def transition(points: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:
+    """Static points seen from the robot after one step: ``l' = R(−Δθ)·l − (Δx, Δy)``.
+
+    Args:
+        points: robot-frame positions before the step, shape (..., 2), m.
+    Returns:
+        robot-frame positions after the step, same shape.
+    """
+    points = np.asarray(points, dtype=float)
+    dx, dy, dth = displacement(v, omega, dt)
+    c, s = np.cos(dth), np.sin(dth)
+    x, y = points[..., 0], points[..., 1]
+    return np.stack((c * x + s * y - dx, -s * x + c * y - dy), axis=-1)
+
+
+def transition_jacobians(points: np.ndarray, v: float, omega: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians of :func:`transition` with respect to the point and to the control ``(v, ω)``.
+
+    Returns:
+        ``F_s`` shape (2, 2) (the same for every point: ``R(−Δθ)``) and ``F_u`` shape (..., 2, 2).
+    """
+    points = np.asarray(points, dtype=float)
+    dth = omega * dt
+    c, s = np.cos(dth), np.sin(dth)
+    F_s = np.array([[c, s], [-s, c]])
+    x, y = points[..., 0], points[..., 1]
+    # d/dv of -(Δx, Δy) and d/dω of R(-ωdt)·l - (Δx, Δy)
+    dv = np.broadcast_to(np.array([-dt * c, dt * s]), points.shape)
+    dw = np.stack(
+        (dt * (-s * x + c * y) + v * dt * dt * s, dt * (-c * x - s * y) + v * dt * dt * c),
+        axis=-1,
+    )
+    F_u = np.stack((dv, dw), axis=-1)
+    return F_s, F_u
+
+
+def pose_step(pose: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:
+    """A world-frame pose ``(x, y, θ)`` after one step of the motion model (forward, then rotate)."""
+    x, y, th = np.asarray(pose, dtype=float)
+    d = v * dt
+    return np.array([x + d * np.cos(th), y + d * np.sin(th), float(wrap_angle(th + omega * dt))])
+
+
+def to_robot_frame(points_world: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """World-frame points (..., 2) seen from a robot at world pose ``(x, y, θ)``."""
+    x, y, th = pose
+    c, s = np.cos(th), np.sin(th)
+    d = np.asarray(points_world, dtype=float) - np.array([x, y])
+    return np.stack((c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]), axis=-1)
+
+
+def to_world_frame(points_robot: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Robot-frame points (..., 2) of a robot at world pose ``(x, y, θ)``, in the world frame."""
+    x, y, th = pose
+    c, s = np.cos(th), np.sin(th)
+    p = np.asarray(points_robot, dtype=float)
+    return np.stack((x + c * p[..., 0] - s * p[..., 1], y + s * p[..., 0] + c * p[..., 1]), axis=-1)
+
+
+def stereo(points: np.ndarray) -> np.ndarray:
+    """Stereo measurement function: the point itself, shape (..., 2)."""
+    return np.asarray(points, dtype=float)
+
+
+def stereo_jacobian(points: np.ndarray) -> np.ndarray:
+    """Jacobian of :func:`stereo`: the identity, shape (..., 2, 2)."""
+    points = np.asarray(points, dtype=float)
+    return np.broadcast_to(np.eye(2), points.shape[:-1] + (2, 2))
+
+
+def bearing(points: np.ndarray, origin: np.ndarray = (0.0, 0.0)) -> np.ndarray:
+    """Bearing measurement function: direction from ``origin`` to each point, shape (...,), rad."""
+    d = np.asarray(points, dtype=float) - np.asarray(origin, dtype=float)
+    return np.arctan2(d[..., 1], d[..., 0])
+
+
+def bearing_jacobian(points: np.ndarray, origin: np.ndarray = (0.0, 0.0)) -> np.ndarray:
+    """Jacobian of :func:`bearing` with respect to the point: ``[−dy, dx]/‖d‖²``, shape (..., 1, 2).
+
+    At the origin itself the bearing is undefined; ‖d‖² is floored at 1e-12 m² so a belief sitting on
+    the sensor gives a huge but finite Jacobian instead of NaN.
+    """
+    d = np.asarray(points, dtype=float) - np.asarray(origin, dtype=float)
+    r2 = np.maximum(d[..., 0] ** 2 + d[..., 1] ** 2, 1e-12)
+    return np.stack((-d[..., 1] / r2, d[..., 0] / r2), axis=-1)[..., None, :]
+
+
+def gaussian_entropy(covs: np.ndarray) -> np.ndarray:
+    """Differential entropy ½·ln((2πe)^d·det Σ) of Gaussians with covariances (..., d, d), nats."""
+    covs = np.asarray(covs, dtype=float)
+    d = covs.shape[-1]
+    sign, logdet = np.linalg.slogdet(covs)
+    return 0.5 * (d * np.log(2.0 * np.pi * np.e) + np.where(sign > 0, logdet, np.nan))
+
+
+def effective_control_cov(v: float, omega: float, control_cov: np.ndarray) -> np.ndarray:
+    """The control noise a step really has: Q while driving, none when the robot is told to stand
+    still (a stopped robot does not drift — the paper's entropy is flat once the robot stops)."""
+    if v == 0.0 and omega == 0.0:
+        return np.zeros((2, 2))
+    return np.asarray(control_cov, dtype=float)

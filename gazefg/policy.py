@@ -1,0 +1,146 @@
+"""Gaze policies: choose a camera mode each step. ``active`` is the paper's myopic MI planner.
+
+Every policy returns a :class:`Decision` holding the mode and the reward terms it computed, so the
+recorder can keep them. Policies registered in :data:`POLICIES`; one new class plus one line adds one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .belief import Belief
+from .errors import ConfigError
+from .registry import Registry
+from .reward import RewardWeights, total_reward
+from .rig import Rig
+from .types import Control
+
+__all__ = ["Decision", "Policy", "ActivePolicy", "FixedPolicy", "RandomPolicy", "POLICIES", "make_policy"]
+
+
+@dataclass(frozen=True, eq=False)
+class Decision:
+    """A chosen mode and what the choice was based on (NaN where a policy computes nothing).
+
+    Attributes:
+        mode: the chosen mode's name.
+        scores: total reward of every mode of the rig, shape (M,), nats.
+        gain_current: MI of every mode about the current landmark, (M,), nats.
+        gain_next: MI of every mode about the next landmark, (M,), nats (0 after the last).
+        switch_cost: the switching cost paid by the chosen mode.
+    """
+
+    mode: str
+    scores: np.ndarray = field(default_factory=lambda: np.full(0, np.nan))
+    gain_current: np.ndarray = field(default_factory=lambda: np.full(0, np.nan))
+    gain_next: np.ndarray = field(default_factory=lambda: np.full(0, np.nan))
+    switch_cost: float = 0.0
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Chooses the gaze mode for the next step."""
+
+    def reset(self, rng: np.random.Generator, initial_mode: str) -> None:
+        """Start an episode: the policy's randomness and the mode the cameras start in."""
+
+    def choose(self, belief: Belief, control: Control, current: int) -> Decision:
+        """The mode for the step about to be driven with ``control``; ``current`` is the index of the
+        landmark the robot is heading to."""
+
+
+class _PolicyBase:
+    def __init__(self, rig: Rig):
+        self.rig = rig
+        self.previous: str | None = None
+        self.rng = np.random.default_rng(0)
+
+    def reset(self, rng: np.random.Generator, initial_mode: str) -> None:
+        self.rig.mode_index(initial_mode)
+        self.rng = rng
+        self.previous = None  # the first decision pays no switching cost (the paper's g at t = 0)
+
+    def _decided(self, decision: Decision) -> Decision:
+        self.previous = decision.mode
+        return decision
+
+
+class ActivePolicy(_PolicyBase):
+    """The paper's myopic planner: ``argmax_a γ·I(L_i; Z|a) + ξ·I(L_{i+1}; Z|a) − ζ·[a ≠ a_prev]``.
+
+    Scored on a copy of the belief predicted with the control about to be applied; the live belief
+    is untouched. Ties go to the earliest mode in the rig's order.
+
+    Args:
+        rig: cameras and modes.
+        dt: step length, s.
+        samples: K, Monte-Carlo draws per landmark and decision.
+        gamma, xi, zeta: reward weights γ, ξ and switching cost ζ (nats).
+    """
+
+    def __init__(self, rig: Rig, dt: float = 1.0, samples: int = 10, gamma: float = 0.7, xi: float = 0.3,
+                 zeta: float = 0.01):
+        super().__init__(rig)
+        if int(samples) != samples or samples < 1:
+            raise ConfigError(f"must be an integer >= 1, got {samples!r}", key="samples")
+        for key, value in (("gamma", gamma), ("xi", xi), ("zeta", zeta)):
+            if not np.isfinite(value) or value < 0:
+                raise ConfigError(f"must be a finite number >= 0, got {value!r}", key=key)
+        self.dt = float(dt)
+        self.samples = int(samples)
+        self.weights = RewardWeights(gamma, xi, zeta)
+
+    def choose(self, belief: Belief, control: Control, current: int) -> Decision:
+        predicted = belief.copy()
+        predicted.predict(control, self.dt)
+        n_landmarks = len(predicted.landmarks()[0])
+        targets = [current] if current + 1 >= n_landmarks else [current, current + 1]
+        gains = predicted.information_gains(targets, self.rig, self.samples, self.rng)
+        gain_next = gains[1] if len(targets) == 2 else np.zeros(len(self.rig.mode_names))
+        names = self.rig.mode_names
+        changed = np.array([self.previous is not None and m != self.previous for m in names])
+        scores = total_reward(gains[0], gain_next, changed, self.weights)
+        best = int(np.argmax(scores))  # the first maximum: ties go to the earliest mode
+        return self._decided(
+            Decision(names[best], scores, gains[0], gain_next, self.weights.zeta * float(changed[best]))
+        )
+
+
+class FixedPolicy(_PolicyBase):
+    """Always the same mode (the paper's baseline: ``a``, all cameras forward)."""
+
+    def __init__(self, rig: Rig, mode: str = "a"):
+        super().__init__(rig)
+        rig.mode_index(mode)
+        self.mode = mode
+
+    def choose(self, belief: Belief, control: Control, current: int) -> Decision:
+        return self._decided(Decision(self.mode))
+
+
+class RandomPolicy(_PolicyBase):
+    """A uniformly random mode each step, from the episode's policy generator."""
+
+    def choose(self, belief: Belief, control: Control, current: int) -> Decision:
+        names = self.rig.mode_names
+        return self._decided(Decision(names[int(self.rng.integers(len(names)))]))
+
+
+#: name → "module:Class"; constructors take the rig and ``dt`` from the caller, the rest from config.
+POLICIES = Registry(
+    "policy",
+    {
+        "active": "gazefg.policy:ActivePolicy",
+        "fixed": "gazefg.policy:FixedPolicy",
+        "random": "gazefg.policy:RandomPolicy",
+    },
+    context=("rig", "dt"),
+)
+
+
+def make_policy(name: str, rig: Rig, dt: float = 1.0, **params) -> Policy:
+    """Build the policy ``name`` for ``rig`` and step length ``dt`` (s); ``params`` are its config keys."""
+    return POLICIES.make(name, rig=rig, dt=dt, **params)

@@ -1,0 +1,99 @@
+"""Gaussian maths shared by every estimator's reward: linearised updates and KL divergences, batched.
+
+All functions broadcast over leading dimensions, so one call scores many samples, landmarks or
+modes. 2 × 2 matrices (a landmark's position) take closed forms: for the tiny batches of the reward,
+numpy's general LAPACK wrappers cost more in call overhead than in arithmetic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["inv", "logdet", "cholesky", "linear_update", "kl_divergence", "kl_shift_terms", "kl_of_shift"]
+
+
+def inv(A: np.ndarray) -> np.ndarray:
+    """Inverse of (..., d, d) matrices (closed form for d = 2)."""
+    A = np.asarray(A, dtype=float)
+    if A.shape[-1] != 2:
+        return np.linalg.inv(A)
+    a, b, c, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
+    scale = 1.0 / (a * d - b * c)
+    out = np.empty_like(A)
+    out[..., 0, 0] = d * scale
+    out[..., 0, 1] = -b * scale
+    out[..., 1, 0] = -c * scale
+    out[..., 1, 1] = a * scale
+    return out
+
+
+def logdet(A: np.ndarray) -> np.ndarray:
+    """ln det of (..., d, d) positive-definite matrices (closed form for d = 2); NaN where det ≤ 0."""
+    A = np.asarray(A, dtype=float)
+    if A.shape[-1] != 2:
+        sign, value = np.linalg.slogdet(A)
+        return np.where(sign > 0, value, np.nan)
+    det = A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] * A[..., 1, 0]
+    return np.log(np.where(det > 0, det, np.nan))
+
+
+def cholesky(A: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of (..., d, d) positive-definite matrices (closed form for d = 2)."""
+    A = np.asarray(A, dtype=float)
+    if A.shape[-1] != 2:
+        return np.linalg.cholesky(A)
+    out = np.zeros_like(A)
+    l11 = np.sqrt(A[..., 0, 0])
+    l21 = A[..., 1, 0] / l11
+    out[..., 0, 0] = l11
+    out[..., 1, 0] = l21
+    out[..., 1, 1] = np.sqrt(A[..., 1, 1] - l21 * l21)
+    return out
+
+
+def linear_update(cov: np.ndarray, H: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman gain and posterior covariance of a linear(ised) measurement.
+
+    Args:
+        cov: prior covariance Σ, shape (..., d, d).
+        H: measurement Jacobian, shape (..., m, d).
+        R: measurement noise covariance, shape (..., m, m).
+    Returns:
+        ``K = Σ Hᵀ S⁻¹`` shape (..., d, m) and ``Σ_post = Σ − K S Kᵀ`` shape (..., d, d), with
+        ``S = H Σ Hᵀ + R``. A measured value ``z`` moves the mean by ``K·(z − h(μ))``.
+    """
+    PHt = cov @ np.swapaxes(H, -1, -2)
+    S = H @ PHt + R
+    K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)  # S is symmetric
+    post = cov - K @ S @ np.swapaxes(K, -1, -2)
+    return K, 0.5 * (post + np.swapaxes(post, -1, -2))
+
+
+def kl_divergence(mean_q: np.ndarray, cov_q: np.ndarray, mean_p: np.ndarray, cov_p: np.ndarray) -> np.ndarray:
+    """Closed-form KL(q ‖ p) between Gaussians, nats; means (..., d), covariances (..., d, d)."""
+    const, p_inv = kl_shift_terms(cov_q, cov_p)
+    return kl_of_shift(const, p_inv, np.asarray(mean_q) - np.asarray(mean_p))
+
+
+def kl_shift_terms(cov_q: np.ndarray, cov_p: np.ndarray, p_inv: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The parts of KL(q ‖ p) that do not depend on the means.
+
+    Args:
+        cov_q, cov_p: covariances (..., d, d), broadcasting.
+        p_inv: ``Σp⁻¹`` if the caller has it already.
+    Returns:
+        ``c = ½·(tr(Σp⁻¹Σq) − d + ln det Σp − ln det Σq)`` shape (...), and ``Σp⁻¹`` (..., d, d),
+        so that ``KL = c + ½·δᵀ Σp⁻¹ δ`` for a mean difference ``δ`` (see :func:`kl_of_shift`).
+    """
+    cov_q = np.asarray(cov_q, dtype=float)
+    cov_p = np.asarray(cov_p, dtype=float)
+    if p_inv is None:
+        p_inv = inv(cov_p)
+    trace = np.sum(p_inv * np.swapaxes(cov_q, -1, -2), axis=(-2, -1))
+    return 0.5 * (trace - cov_p.shape[-1] + logdet(cov_p) - logdet(cov_q)), p_inv
+
+
+def kl_of_shift(const: np.ndarray, p_inv: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """``const + ½·δᵀ Σp⁻¹ δ`` for mean shifts ``δ`` (..., d); ``const`` and ``p_inv`` broadcast."""
+    shift = np.asarray(shift, dtype=float)
+    return const + 0.5 * np.sum((shift[..., None, :] @ p_inv)[..., 0, :] * shift, axis=-1)

@@ -1,0 +1,77 @@
+"""The world interface (kinematic simulator, pybullet world, the robot) and what it reports as truth."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .types import Control, Observation
+
+__all__ = ["World", "Truth", "VisitTracker"]
+
+
+@dataclass(frozen=True, eq=False)
+class Truth:
+    """Ground truth of a simulated world.
+
+    Attributes:
+        pose: true robot pose ``(x, y, θ)`` in the world frame, m and rad.
+        landmarks: true landmark positions in the world frame, shape (N, 2), m.
+        visited: whether the true robot has come within the visit radius of each landmark, (N,).
+    """
+
+    pose: np.ndarray
+    landmarks: np.ndarray
+    visited: np.ndarray
+
+
+@runtime_checkable
+class World(Protocol):
+    """Where the robot lives: it is observed through the cameras and moved by controls."""
+
+    def reset(self, seed: int) -> None:
+        """Start an episode; all randomness of the world comes from ``seed``."""
+
+    def observe(self, gaze: np.ndarray) -> list[Observation]:
+        """What the cameras, panned to ``gaze`` (C,) rad, see now (robot frame)."""
+
+    def apply(self, control: Control, gaze: np.ndarray) -> Control:
+        """Drive one step with ``control``, point the cameras to ``gaze``, and return the odometry
+        (the control the estimator should predict with)."""
+
+    def truth(self) -> Truth | None:
+        """Ground truth, or ``None`` where there is none (a real robot)."""
+
+    def step_info(self) -> dict[str, float | int | str]:
+        """Extra per-step diagnostics for the recorder (detector statistics, faults); may be empty."""
+
+    def close(self) -> None:
+        """Release what the world holds (simulator connections, devices)."""
+
+
+class VisitTracker:
+    """Marks a landmark visited once the true robot comes within ``radius_m`` of it.
+
+    The robot moves continuously between the poses it is sampled at (straight segments under the
+    motion model), so the distance is taken to the segment since the last recorded position — a
+    pass between two samples counts.
+    """
+
+    def __init__(self, landmarks_world: np.ndarray, radius_m: float):
+        self._landmarks = np.asarray(landmarks_world, dtype=float)
+        self._radius = float(radius_m)
+        self._last: np.ndarray | None = None
+        self.visited = np.zeros(len(self._landmarks), dtype=bool)
+
+    def update(self, pose: np.ndarray) -> None:
+        """Record the true robot position ``pose[:2]`` (world frame, m)."""
+        b = np.asarray(pose[:2], dtype=float)
+        a = b if self._last is None else self._last
+        ab = b - a
+        length2 = float(ab @ ab)
+        s = np.zeros(len(self._landmarks)) if length2 == 0.0 else np.clip((self._landmarks - a) @ ab / length2, 0, 1)
+        closest = a + s[:, None] * ab
+        self.visited |= np.hypot(*(self._landmarks - closest).T) <= self._radius
+        self._last = b
