@@ -1,0 +1,50 @@
+"""The ``gazefg`` command line. Each subcommand lives in its own module, listed in :data:`COMMANDS`.
+
+A subcommand module provides ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
+Errors a user can cause (:class:`~gazefg.errors.GazefgError`) print as one line and exit with 2; the
+traceback is shown only with ``GAZEFG_DEBUG=1``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+from .errors import GazefgError
+
+__all__ = ["main", "COMMANDS"]
+
+#: subcommand → module providing HELP, add_arguments(parser), run(args).
+COMMANDS: dict[str, str] = {}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gazefg", description="Active gaze control of a mobile robot's cameras.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, module_name in COMMANDS.items():
+        module = importlib.import_module(module_name)
+        command = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(command)
+        command.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``gazefg`` console script; returns the process exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except GazefgError as exc:
+        if os.environ.get("GAZEFG_DEBUG"):
+            raise
+        print(f"gazefg: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("gazefg: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
