@@ -1,0 +1,130 @@
+"""Monte-Carlo mutual information of a gaze mode on a *joint* Gaussian belief over all landmarks.
+
+A joint estimator (robot pose + landmarks) answers in the current robot frame with one Gaussian over
+all N landmark positions, mean (N, 2) and covariance (2N, 2N): the cross covariances come from the
+shared robot pose. The MI of a mode about target landmark t is then
+
+    I(L_t; Z | mode) = E_z[ KL( p(l_t | z) ‖ p(l_t) ) ],
+
+where z holds what *every* landmark the mode would see yields — seeing landmark j ≠ t informs t
+through the cross covariance. Monte-Carlo, as :mod:`gazefg.reward.mi` does it for one landmark:
+
+1. K joint draws of all N landmark positions per mode (independent across modes);
+2. the rig's observation rule and sensor model turn each landmark's draw into observations, in
+   information form at the belief mean (:func:`~gazefg.reward.mi.hypothetical_observations`: Λ per
+   observation set, η per draw) — the same code the per-landmark EKF's reward uses;
+3. the joint Gaussian is updated hypothetically. The observations are on robot-frame landmark
+   positions, which are this belief's own coordinates, so Λ and η enter the joint information as
+   block-diagonal terms (the lift into the state is the identity; for a belief over pose and world
+   landmarks it would be the Jacobian of the robot-frame position, with the same result — see
+   ``tests/reward/test_joint_reward.py``);
+4. the KL of the target's 2-D marginal is taken in closed form (:mod:`gazefg.reward.gaussian`).
+
+Only the landmarks some draw actually sees take part, and the posterior covariance depends only on
+*which* observation set each of them yields, so it is computed once per distinct pattern:
+with S the seen landmarks and Λ_S their block-diagonal information,
+
+    G = C_tS (I + Λ_S C_SS)⁻¹,   Σ_t,post = C_tt − G Λ_S C_St,   μ_t,post − μ_t = G η_S
+
+(Woodbury with Λ_S possibly singular: a bearing adds rank one).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import EstimatorError
+from ..rig import Rig
+from .gaussian import kl_of_shift, kl_shift_terms
+from .mi import hypothetical_observations
+
+__all__ = ["joint_kl_samples", "joint_information_gains", "block_indices"]
+
+
+def block_indices(landmarks: np.ndarray) -> np.ndarray:
+    """Rows of landmarks' (x, y) coordinates in a stacked (2N,) vector: shape (len(landmarks), 2)."""
+    return 2 * np.asarray(landmarks, dtype=np.intp)[:, None] + np.arange(2)
+
+
+def joint_kl_samples(
+    means: np.ndarray, cov: np.ndarray, targets: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Per-draw KL(posterior ‖ prior) of each target landmark's marginal, for every mode.
+
+    Args:
+        means: belief means of all N landmarks, robot frame, shape (N, 2), m.
+        cov: their joint covariance, shape (2N, 2N), m², rows ordered (x₁, y₁, x₂, y₂, …).
+        targets: indices of the landmarks whose information is scored, T of them.
+        rig: cameras, modes and sensor noise.
+        samples: K, the number of joint draws per mode.
+        rng: the source of the draws (positions first, then observation noise), consumed in the
+            same order as :func:`~gazefg.reward.mi.landmark_kl_samples`: with N = 1 both give the
+            same numbers.
+    Returns:
+        shape (T, K, M), nats: entry (t, k, m) is the KL of target t after draw k of mode m; the
+        gain of each mode is the mean over axis 1. A draw in which no landmark is seen gives 0.
+    Raises:
+        EstimatorError: if ``cov`` is not positive definite.
+    """
+    means = np.asarray(means, dtype=float)
+    cov = np.asarray(cov, dtype=float)
+    targets = np.asarray(targets, dtype=np.intp)
+    n, n_modes, n_targets = len(means), len(rig.mode_names), len(targets)
+    try:
+        chol = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        raise EstimatorError(f"the joint landmark covariance ({2 * n}×{2 * n}) is not positive definite") from None
+
+    # 1. Joint draws, K per mode: row k·M + m is draw k of mode m (the layout of mi.draw_positions).
+    normal = rng.standard_normal((samples * n_modes, 2 * n)) @ chol.T
+    draws = (means.reshape(-1) + normal).reshape(samples, n_modes, n, 2).transpose(2, 0, 1, 3)  # (N, K, M, 2)
+    # 2. What each landmark's draw would yield.
+    hyp = hypothetical_observations(rig, means, draws, rng)
+    out = np.zeros((n_targets, samples, n_modes))
+    seen = np.flatnonzero(hyp.column.any(axis=(1, 2)))
+    if seen.size == 0:
+        return out
+    s = len(seen)
+
+    # 3. One posterior covariance per distinct pattern of observation sets over the seen landmarks.
+    pattern = np.ascontiguousarray(hyp.column[seen].reshape(s, -1).T, dtype=np.int8)  # (K·M, s); 0 = nothing
+    # Rows as opaque byte strings: np.unique on them is ~5x faster than np.unique(axis=0).
+    _, first, which = np.unique(pattern.view(np.dtype((np.void, s))).reshape(-1), return_index=True,
+                                return_inverse=True)
+    patterns, which = pattern[first].astype(np.intp), which.reshape(-1)
+    lam_table = np.concatenate((np.zeros((s, 1, 2, 2)), hyp.info_matrix[seen]), axis=1)  # (s, 1 + V, 2, 2)
+    lam_blocks = lam_table[np.arange(s), patterns]  # (P, s, 2, 2)
+    lam = np.einsum("psab,sr->psarb", lam_blocks, np.eye(s)).reshape(len(patterns), 2 * s, 2 * s)
+
+    rows_s = block_indices(seen).reshape(-1)
+    rows_t = block_indices(targets)
+    c_ss = cov[np.ix_(rows_s, rows_s)]
+    c_ts = cov[rows_t.reshape(-1)][:, rows_s].reshape(n_targets, 2, 2 * s)
+    c_tt = cov[rows_t[:, :, None], rows_t[:, None, :]]  # (T, 2, 2)
+    a = np.eye(2 * s) + lam @ c_ss  # (P, 2s, 2s)
+    # G = C_tS A⁻¹, solved as Aᵀ Gᵀ = C_Stᵀ for every pattern and target: (P, T, 2, 2s).
+    gain = np.swapaxes(np.linalg.solve(np.swapaxes(a, -1, -2)[:, None], np.swapaxes(c_ts, -1, -2)[None]), -1, -2)
+    post = c_tt - gain @ lam[:, None] @ np.swapaxes(c_ts, -1, -2)[None]
+    post = 0.5 * (post + np.swapaxes(post, -1, -2))
+
+    # 4. Per draw: the target's mean shift G η_S and the closed-form KL.
+    eta_table = np.concatenate((np.zeros(hyp.info_vector[seen].shape[:3] + (1, 2)), hyp.info_vector[seen]), axis=3)
+    eta = np.take_along_axis(eta_table, hyp.column[seen][..., None, None], axis=3)[..., 0, :]  # (s, K, M, 2)
+    eta = eta.transpose(1, 2, 0, 3).reshape(samples * n_modes, 2 * s)
+    shift = np.einsum("dtij,dj->dti", gain[which], eta)  # (K·M, T, 2)
+    const, p_inv = kl_shift_terms(post, c_tt)  # (P, T), (T, 2, 2)
+    kl = kl_of_shift(const[which], p_inv, shift)  # (K·M, T)
+    kl[~pattern.any(axis=1)] = 0.0  # nothing seen: exactly no information (not rounding noise)
+    return kl.reshape(samples, n_modes, n_targets).transpose(2, 0, 1)
+
+
+def joint_information_gains(
+    means: np.ndarray, cov: np.ndarray, targets: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Monte-Carlo MI (nats) of every mode about each target on a joint belief: shape (T, M).
+
+    Arguments as :func:`joint_kl_samples`.
+    """
+    return joint_kl_samples(means, cov, targets, rig, samples, rng).mean(axis=1)
