@@ -1,0 +1,130 @@
+"""What the joint estimators share: a Gaussian over the robot pose and all landmarks, answered in the
+current robot frame.
+
+The joint state is ``s = (x, y, θ, l₁x, l₁y, …, l_Nx, l_Ny)`` (3 + 2N) in the *world* frame, which
+is the robot frame at the start of the episode (the priors the estimators are built from are given
+there, and the start pose is (0, 0, 0)). A landmark seen from the robot is
+
+    r_j = R(θ)ᵀ (l_j − p),
+
+so every robot-frame landmark position depends on the one shared pose: their joint covariance
+``J Σ Jᵀ`` (2N × 2N) has cross terms, which is what the per-landmark EKF drops. The MI reward is
+computed on that joint robot-frame Gaussian (:mod:`gazefg.reward.joint`).
+"""
+
+from __future__ import annotations
+
+import copy as _copy
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..belief import BeliefBase
+from ..errors import ConfigError
+from ..models import gaussian_entropy
+from ..reward.joint import joint_information_gains
+from ..rig import Rig
+
+__all__ = ["POSE_DIM", "robot_frame_jacobian", "robot_frame_joint", "check_control_cov", "JointBeliefBase"]
+
+#: Length of the pose part of the joint state: (x, y, θ).
+POSE_DIM = 3
+
+
+def robot_frame_jacobian(state: np.ndarray, landmarks: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Robot-frame positions of landmarks and their Jacobian with respect to the joint state.
+
+    Args:
+        state: joint world-frame state (3 + 2N,): pose (m, m, rad), then landmarks (m).
+        landmarks: which landmarks (default: all N), L of them.
+    Returns:
+        ``r`` shape (L, 2), m, and ``J = ∂r/∂s`` shape (2L, 3 + 2N): ``−Rᵀ`` on the position,
+        ``(r_y, −r_x)`` on the heading and ``Rᵀ`` on the landmark's own coordinates.
+    """
+    state = np.asarray(state, dtype=float)
+    n = (len(state) - POSE_DIM) // 2
+    idx = np.arange(n) if landmarks is None else np.asarray(landmarks, dtype=np.intp)
+    c, s = np.cos(state[2]), np.sin(state[2])
+    r_t = np.array([[c, s], [-s, c]])  # world → robot rotation R(θ)ᵀ
+    r = (state[POSE_DIM:].reshape(n, 2)[idx] - state[:2]) @ r_t.T
+    jac = np.zeros((2 * len(idx), len(state)))
+    jac[:, :2] = np.tile(-r_t, (len(idx), 1))
+    jac[0::2, 2] = r[:, 1]
+    jac[1::2, 2] = -r[:, 0]
+    for row, j in enumerate(idx):
+        jac[2 * row:2 * row + 2, POSE_DIM + 2 * j:POSE_DIM + 2 * j + 2] = r_t
+    return r, jac
+
+
+def robot_frame_joint(state: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The joint belief in the current robot frame, linearised at the mean.
+
+    Args:
+        state: joint world-frame mean (3 + 2N,).
+        cov: its covariance (3 + 2N, 3 + 2N).
+    Returns:
+        landmark means (N, 2), m, and their joint covariance ``J Σ Jᵀ`` (2N, 2N), m².
+    """
+    r, jac = robot_frame_jacobian(state)
+    joint = jac @ cov @ jac.T
+    return r, 0.5 * (joint + joint.T)
+
+
+def check_control_cov(control_cov: np.ndarray) -> np.ndarray:
+    """Q as a (2, 2) symmetric positive semi-definite array, or a :class:`ConfigError`."""
+    q = np.asarray(control_cov, dtype=float)
+    if q.size != 4 or not np.all(np.isfinite(q)):
+        raise ConfigError(f"must be a finite 2×2 covariance of (v, ω), got {np.asarray(control_cov).tolist()}",
+                          key="control_cov")
+    q = q.reshape(2, 2)
+    if not np.allclose(q, q.T) or np.linalg.eigvalsh(q)[0] < 0.0:
+        raise ConfigError(f"must be symmetric positive semi-definite, got {q.tolist()}", key="control_cov")
+    return q
+
+
+class JointBeliefBase(BeliefBase):
+    """A belief held as a joint world-frame Gaussian; subclasses keep ``state`` and ``cov`` current.
+
+    Everything the loop and the policy read is derived from them here: the robot-frame landmarks
+    (cached until the next change — the loop, the navigator and the policy all ask each step), the
+    joint entropy and the joint MI.
+    """
+
+    def _joint_moments(self) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - abstract
+        """The joint world-frame mean (3 + 2N,) and covariance (3 + 2N, 3 + 2N)."""
+        raise NotImplementedError
+
+    def _changed(self) -> None:
+        """Forget the cached robot-frame belief (call after every change of the joint moments)."""
+        self._robot_cache: tuple[np.ndarray, np.ndarray] | None = None
+
+    def robot_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """All landmarks in the current robot frame: means (N, 2), m, joint covariance (2N, 2N), m²."""
+        if getattr(self, "_robot_cache", None) is None:
+            means, joint = robot_frame_joint(*self._joint_moments())
+            means.setflags(write=False)  # shared by copies and callers: nobody may change it
+            joint.setflags(write=False)
+            self._robot_cache = (means, joint)
+        return self._robot_cache
+
+    def landmarks(self) -> tuple[np.ndarray, np.ndarray]:
+        means, joint = self.robot_frame()
+        n = len(means)
+        blocks = joint.reshape(n, 2, n, 2)[np.arange(n), :, np.arange(n), :]
+        return means.copy(), blocks
+
+    def entropy(self) -> float:
+        """Differential entropy of the *joint* landmark belief (2N-dimensional), nats; lower than
+        the sum of the marginal entropies by the information the landmarks share through the pose."""
+        return float(gaussian_entropy(self.robot_frame()[1]))
+
+    def information_gains(
+        self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        means, joint = self.robot_frame()
+        return joint_information_gains(means, joint, list(landmarks), rig, samples, rng)
+
+    def copy(self):
+        new = _copy.copy(self)
+        new._robot_cache = self._robot_cache  # immutable once computed: sharing it is safe
+        return new
