@@ -1,0 +1,297 @@
+"""A GTSAM factor-graph smoother over robot poses and landmarks, answered in the current robot frame.
+
+The graph (world frame = the robot frame at the start, see :mod:`.joint`):
+
+- a prior on the start pose ``X(0) = (0, 0, 0)`` (σ = 1e-6 m, rad: the start *defines* the world
+  frame; a tight prior rather than a hard constraint, which ISAM2 cannot marginalise),
+- a prior on each landmark ``L(j)`` from the scenario,
+- one ``BetweenFactorPose2`` per step of motion, ``Pose2(v·dt, 0, ω·dt)`` with covariance
+  ``J Q Jᵀ + ε·I``: J (3 × 2) maps the control noise into Pose2's tangent, so J Q Jᵀ has rank 2 (no
+  lateral slip) and needs a small floor ε (notes/estimators.md: without it ISAM2 fails). ε is
+  relative, 1e-4·tr(J Q Jᵀ) (2e-6 for the paper's Q; with 1e-6 of it a 300-step run already
+  failed with gtsam's Cholesky), and at least 1e-12 so a noise-free control still gives a usable
+  factor (and the noise-free test case stays exact to ~1e-8),
+- ``BearingFactor2D`` for a bearing from the robot origin (the paper's rig),
+- for a stereo point, and for a bearing from a camera mounted off the origin, a ``CustomFactor``
+  whose error is the robot-frame measurement function of ``r = pose.transformTo(l)`` (with gtsam's
+  own Jacobians). gtsam has no built-in factor for a point measured in the robot frame, and
+  converting it to a ``BearingRangeFactor2D`` (bearing, range, covariance J W Jᵀ) is exact only to
+  first order in the noise: with σ ≈ 0.1 m at 1–2.5 m it moves the posterior mean by several percent
+  of σ, so the three estimators would not agree on the linear case. The stereo pairs of one
+  landmark at one step are fused into one factor first (information-weighted mean; exact, since they
+  share the measurement function), which keeps the graph and the Python callbacks small.
+
+It is solved incrementally with ISAM2, or — with ``lag`` — with gtsam's incremental fixed-lag
+smoother, which marginalises poses older than ``lag`` steps so the per-step cost stays flat. Every
+landmark gets a fresh timestamp at every update: landmarks are the belief and must never leave the
+window (only old poses are marginalised out).
+
+Two things keep what-ifs cheap, because the policy copies and predicts the belief every step:
+
+- ``predict`` only *queues* the odometry factor and predicts a Gaussian summary of the joint
+  marginal (current pose + landmarks) as EKF-SLAM would (exactly the marginal the graph would give
+  once the factor is added, at the same linearisation); the queue goes into the graph with the next
+  non-empty ``update``, which then refreshes the summary from gtsam's joint marginal;
+- a copy shares the gtsam object until one of the sharers writes to it (copy-on-write); a copy that
+  is thrown away unwritten — the policy's — costs nothing. A written copy gets an exact clone.
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections import defaultdict
+from collections.abc import Callable, Sequence
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import L, X
+from scipy.linalg import block_diag
+
+from ..belief import as_prior
+from ..errors import ConfigError, EstimatorError
+from ..models import bearing, bearing_jacobian, effective_control_cov, wrap_angle
+from ..types import Control, Observation
+from .ekf_slam import SlamFilter
+from .joint import POSE_DIM, JointBeliefBase, check_control_cov
+
+__all__ = ["SmootherBelief"]
+
+#: Prior standard deviation of the start pose, m and rad (see the module docstring).
+START_SIGMA = 1e-6
+#: ε, the variance added to each tangent coordinate of an odometry factor, relative to tr(J Q Jᵀ) ...
+ODOMETRY_FLOOR = 1e-4
+#: ... and its least value, m² and rad² (for a noise-free control).
+ODOMETRY_FLOOR_MIN_VAR = 1e-12
+
+
+def _isam2_params() -> gtsam.ISAM2Params:
+    params = gtsam.ISAM2Params()
+    # Relinearise any variable that has moved 0.01 (m or rad) from its linearisation point (gtsam's
+    # default, 0.1, left a bearing-only test case at 10× its optimum's error), checking at every
+    # update (default: every 10th).
+    params.setRelinearizeThreshold(0.01)
+    params.relinearizeSkip = 1
+    # QR instead of Cholesky of the normal equations, which squares the condition number: the
+    # odometry chain is stiff sideways (variance ε) and soft in heading.
+    params.setFactorization("QR")
+    return params
+
+
+def _robot_frame_factor(noise: gtsam.noiseModel.Base, pose_key: int, landmark_key: int,
+                        residual: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]) -> gtsam.CustomFactor:
+    """A factor on (pose, landmark) whose error is ``residual(r)`` of the robot-frame point
+    ``r = pose.transformTo(l)``; ``residual`` returns the error (m,) and its Jacobian in r (m, 2)."""
+
+    def error(factor: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
+        d_pose = np.zeros((2, 3), order="F")
+        d_point = np.zeros((2, 2), order="F")
+        r = values.atPose2(pose_key).transformTo(values.atPoint2(landmark_key), d_pose, d_point)
+        e, h = residual(r)
+        if jacobians is not None:  # gtsam needs both, right-shaped (a short list crashes it)
+            jacobians[0] = h @ d_pose
+            jacobians[1] = h @ d_point
+        return e
+
+    return gtsam.CustomFactor(noise, [pose_key, landmark_key], error)
+
+
+def _point_residual(z: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    return lambda r: (r - z, np.eye(2))
+
+
+def _bearing_residual(beta: float, origin: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    return lambda r: (np.atleast_1d(wrap_angle(bearing(r, origin) - beta)), bearing_jacobian(r, origin))
+
+
+class _Graph:
+    """The gtsam smoother behind one or more beliefs, and how to make an independent clone of it.
+
+    Args:
+        lag: keep the last ``lag`` poses (fixed-lag smoother), or all of them (ISAM2) if None.
+    """
+
+    def __init__(self, lag: int | None):
+        self.lag = lag
+        self.smoother = gtsam.ISAM2(_isam2_params()) if lag is None else \
+            gtsam.IncrementalFixedLagSmoother(float(lag), _isam2_params())
+        # The fixed-lag smoother cannot be copied: a clone replays its updates (see clone()).
+        self.history: list[tuple[gtsam.NonlinearFactorGraph, gtsam.Values, dict[int, float]]] = []
+        self.users: weakref.WeakSet = weakref.WeakSet()
+
+    def update(self, factors: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict[int, float]) -> None:
+        """Add factors (and the new variables' initial values and timestamps, steps), then relinearise.
+
+        One ISAM2 update is one Gauss-Newton step from the linearisation point, and gtsam's
+        marginals are taken there, not at the new estimate: the second, empty update relinearises
+        what the first moved by more than the threshold, so the marginals the belief reports belong
+        to its mean (in a bearing-only case: covariances within 1 % of the batch optimum's instead
+        of 15 % off).
+        """
+        if self.lag is None:
+            self.smoother.update(factors, values)
+            self.smoother.update()
+        else:
+            self.smoother.update(factors, values, stamps)
+            self.smoother.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), {})
+            self.history.append((factors, values, stamps))
+
+    def moments(self, pose_key: int, n_landmarks: int) -> tuple[np.ndarray, np.ndarray]:
+        """Joint world-frame mean (3 + 2N,) and covariance of the pose ``pose_key`` and all landmarks.
+
+        gtsam's pose covariance is in the body frame of the pose; rotated by blkdiag(R(θ), 1) it is
+        the covariance of (x, y, θ) that :mod:`.joint` works in (Point2's tangent is the world frame).
+        """
+        isam = self.smoother if self.lag is None else self.smoother.getISAM2()
+        pose = self.smoother.calculateEstimatePose2(pose_key)
+        points = [self.smoother.calculateEstimatePoint2(L(j)) for j in range(n_landmarks)]
+        cov = isam.jointMarginalCovariance([pose_key] + [L(j) for j in range(n_landmarks)]).fullMatrix()
+        c, s = np.cos(pose.theta()), np.sin(pose.theta())
+        rot = np.eye(len(cov))
+        rot[:2, :2] = [[c, -s], [s, c]]
+        state = np.concatenate(([pose.x(), pose.y(), pose.theta()], np.ravel(points)))
+        return state, rot @ cov @ rot.T
+
+    def clone(self) -> _Graph:
+        """An independent smoother in exactly the same state: ISAM2 through its (deep) copy
+        constructor; the fixed-lag smoother, which has none, by replaying its updates (O(steps), but
+        only a copy that is itself updated pays it — the policy's never is)."""
+        new = _Graph(self.lag)
+        if self.lag is None:
+            new.smoother = gtsam.ISAM2(self.smoother)
+        else:
+            for entry in self.history:
+                new.update(*entry)
+        return new
+
+
+def _check_lag(lag: int | None) -> int | None:
+    if lag is None:
+        return None
+    if isinstance(lag, bool) or not isinstance(lag, (int, np.integer)) or lag < 1:
+        raise ConfigError(f"must be an integer >= 1 (poses kept by the fixed-lag smoother), or left out for "
+                          f"full ISAM2 smoothing; got {lag!r}", key="lag")
+    return int(lag)
+
+
+class SmootherBelief(JointBeliefBase):
+    """A GTSAM smoother over poses (Pose2) and landmarks (Point2), incremental (ISAM2 or fixed lag).
+
+    Args:
+        prior_means: landmark means at the start, robot frame, shape (N, 2), m.
+        prior_covs: their covariances, shape (N, 2, 2), m².
+        control_cov: control noise covariance Q = diag(σv², σω²), shape (2, 2).
+        lag: number of most recent poses the fixed-lag smoother keeps (steps); None (default) keeps
+            every pose (ISAM2, per-step cost grows slowly with the run).
+
+    Attributes:
+        summary: the joint Gaussian of the current pose and all landmarks (a :class:`SlamFilter`,
+            world frame) — gtsam's joint marginal after each update, predicted since.
+    """
+
+    def __init__(self, prior_means: np.ndarray, prior_covs: np.ndarray,
+                 control_cov: np.ndarray = np.diag([0.01, 0.01]), lag: int | None = None):
+        means, covs = as_prior(prior_means, prior_covs)
+        self.control_cov = check_control_cov(control_cov)
+        self.lag = _check_lag(lag)
+        self.n_landmarks = len(means)
+        self._graph = _Graph(self.lag)
+        self._graph.users.add(self)
+        self._pose = 0  # index k of the current pose X(k), also its timestamp (steps)
+        self._queued: list[tuple[gtsam.BetweenFactorPose2, int, gtsam.Pose2]] = []
+
+        factors, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        factors.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(), gtsam.noiseModel.Isotropic.Sigma(3, START_SIGMA)))
+        values.insert(X(0), gtsam.Pose2())
+        for j, (m, c) in enumerate(zip(means, covs)):
+            factors.add(gtsam.PriorFactorPoint2(L(j), m, gtsam.noiseModel.Gaussian.Covariance(c)))
+            values.insert(L(j), m)
+        self._graph.update(factors, values, {key: 0.0 for key in values.keys()})
+        # The prior itself, exactly (the graph's start-pose prior differs by σ² = 1e-12).
+        self.summary = SlamFilter(np.concatenate((np.zeros(POSE_DIM), means.reshape(-1))),
+                                  block_diag(np.zeros((POSE_DIM, POSE_DIM)), *covs))
+        self._changed()
+
+    def _joint_moments(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.summary.x, self.summary.P
+
+    # --- the live belief -------------------------------------------------------------------------
+    def predict(self, control: Control, dt: float) -> None:
+        v, omega = control
+        if v == 0.0 and omega == 0.0:
+            return  # standing still: no motion and no noise (models.effective_control_cov), no new pose
+        q = effective_control_cov(v, omega, self.control_cov)
+        c, s = np.cos(omega * dt), np.sin(omega * dt)
+        jac = dt * np.array([[c, 0.0], [-s, 0.0], [0.0, 1.0]])  # ∂ Pose2(v·dt, 0, ω·dt) / ∂(v, ω), tangent
+        cov = jac @ q @ jac.T
+        floor = max(ODOMETRY_FLOOR * np.trace(cov), ODOMETRY_FLOOR_MIN_VAR)
+        noise = gtsam.noiseModel.Gaussian.Covariance(cov + floor * np.eye(3))
+        k = self._pose + 1
+        factor = gtsam.BetweenFactorPose2(X(k - 1), X(k), gtsam.Pose2(v * dt, 0.0, omega * dt), noise)
+        self.summary.predict_control(v, omega, dt, self.control_cov)
+        # A new list, not an append: copies share the old one.
+        self._queued = self._queued + [(factor, k, gtsam.Pose2(*self.summary.x[:POSE_DIM]))]
+        self._pose = k
+        self._changed()
+
+    def update(self, observations: Sequence[Observation]) -> None:
+        if not observations:
+            return
+        factors, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        stamps: dict[int, float] = {}
+        for factor, k, initial in self._queued:
+            factors.add(factor)
+            values.insert(X(k), initial)
+            stamps[X(k)] = float(k)
+        for j in range(self.n_landmarks):
+            stamps[L(j)] = float(self._pose)
+        self._add_observations(factors, observations)
+        graph = self._writable_graph()
+        try:
+            graph.update(factors, values, stamps)
+        except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException and kin
+            raise EstimatorError(f"the smoother's update failed at step {self._pose}: {exc}") from None
+        self._queued = []
+        state, cov = graph.moments(X(self._pose), self.n_landmarks)
+        if not (np.all(np.isfinite(state)) and np.all(np.isfinite(cov))):
+            raise EstimatorError(f"the smoother's estimate became non-finite at step {self._pose}")
+        self.summary.x, self.summary.P = state, cov
+        self._changed()
+
+    def _add_observations(self, factors: gtsam.NonlinearFactorGraph, observations: Sequence[Observation]) -> None:
+        """One factor per bearing and one per landmark for its stereo points (fused, see above)."""
+        pose_key = X(self._pose)
+        stereo_info: dict[int, list[np.ndarray]] = defaultdict(lambda: [np.zeros((2, 2)), np.zeros(2)])
+        for obs in observations:
+            if not 0 <= obs.landmark < self.n_landmarks:
+                raise EstimatorError(
+                    f"observation of landmark index {obs.landmark}, but the belief tracks {self.n_landmarks}"
+                )
+            if obs.kind == "stereo":
+                w_inv = np.linalg.inv(obs.noise)
+                stereo_info[obs.landmark][0] += w_inv
+                stereo_info[obs.landmark][1] += w_inv @ obs.value
+            elif not obs.origin.any():
+                noise = gtsam.noiseModel.Gaussian.Covariance(obs.noise)
+                factors.add(gtsam.BearingFactor2D(pose_key, L(obs.landmark), gtsam.Rot2(float(obs.value[0])), noise))
+            else:
+                noise = gtsam.noiseModel.Gaussian.Covariance(obs.noise)
+                factors.add(_robot_frame_factor(noise, pose_key, L(obs.landmark),
+                                                _bearing_residual(float(obs.value[0]), obs.origin)))
+        for j, (info, info_z) in stereo_info.items():
+            z = np.linalg.solve(info, info_z)
+            factors.add(_robot_frame_factor(gtsam.noiseModel.Gaussian.Information(info), pose_key, L(j),
+                                            _point_residual(z)))
+
+    def _writable_graph(self) -> _Graph:
+        """This belief's gtsam smoother, cloned first if another belief still shares it."""
+        if len(self._graph.users) > 1:
+            self._graph.users.discard(self)
+            self._graph = self._graph.clone()
+            self._graph.users.add(self)
+        return self._graph
+
+    def copy(self) -> SmootherBelief:
+        new = super().copy()
+        new.summary = self.summary.twin()
+        self._graph.users.add(new)
+        return new
