@@ -17,6 +17,8 @@ ESTIMATORS = Registry(
     "estimator",
     {
         "ekf": "gazefg.estimators.ekf:EkfBelief",
+        "ekf-slam": "gazefg.estimators.ekf_slam:EkfSlamBelief",
+        "smoother": "gazefg.estimators.smoother:SmootherBelief",
     },
     context=("prior_means", "prior_covs", "control_cov"),
 )
