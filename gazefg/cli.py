@@ -17,7 +17,11 @@ from .errors import GazefgError
 __all__ = ["main", "COMMANDS"]
 
 #: subcommand → module providing HELP, add_arguments(parser), run(args).
-COMMANDS: dict[str, str] = {}
+COMMANDS: dict[str, str] = {
+    "run": "gazefg.commands.run",
+    "study": "gazefg.commands.study",
+    "plot": "gazefg.commands.plot",
+}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -19,7 +19,13 @@ class ConfigError(GazefgError, ValueError):
     The message names the file, the key (dotted path) and what is allowed.
     """
 
+    def within(self, file: str | None, prefix: str | None = None) -> ConfigError:
+        """The same error located in ``file`` under the table ``prefix`` (keeps a more specific key)."""
+        key = ".".join(k for k in (prefix, self.key) if k) or None
+        return ConfigError(self.message, file=file or self.file, key=key)
+
     def __init__(self, message: str, *, file: str | None = None, key: str | None = None):
+        self.message = message
         self.file = file
         self.key = key
         where = ": ".join(part for part in (file, key) if part)

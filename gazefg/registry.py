@@ -18,8 +18,10 @@ __all__ = ["Registry", "did_you_mean"]
 
 def did_you_mean(word: str, choices) -> str:
     """`` (did you mean 'x'?)`` for the closest of ``choices``, or an empty string."""
-    close = difflib.get_close_matches(str(word), list(choices), n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+    choices = [str(c) for c in choices]
+    lowered = {c.lower(): c for c in choices}
+    close = difflib.get_close_matches(str(word).lower(), list(lowered), n=1)
+    return f" (did you mean {lowered[close[0]]!r}?)" if close else ""
 
 
 class Registry:
@@ -60,11 +62,12 @@ class Registry:
     def check_params(self, name: str, params: dict[str, Any]) -> None:
         """Raise a :class:`ConfigError` naming the first key ``name`` does not take."""
         allowed = self.params(name)
+        everything = inspect.signature(self.cls(name)).parameters
         for key in params:
             if key not in allowed:
                 raise ConfigError(
-                    f"{self.kind} {name!r} has no parameter {key!r}{did_you_mean(key, allowed)}; "
-                    f"it takes {', '.join(allowed) or 'none'}",
+                    f"{self.kind} {name!r} has no parameter {key!r}{did_you_mean(key, everything)}; "
+                    f"its config keys are {', '.join(allowed) or 'none'}",
                     key=key,
                 )
 

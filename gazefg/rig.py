@@ -7,7 +7,6 @@ for both. Angles are radians inside; the config's ``*_deg`` fields are converted
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass, field
 from itertools import combinations
 
@@ -15,6 +14,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .models import bearing, wrap_angle
+from .registry import did_you_mean
 from .types import Observation
 
 __all__ = ["Camera", "Rig", "PAPER_MODES_DEG"]
@@ -112,9 +112,9 @@ class Rig:
         try:
             return self._names.index(mode)
         except ValueError:
-            close = difflib.get_close_matches(str(mode), self._names, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ConfigError(f"unknown mode {mode!r}{hint}; the rig has {', '.join(self._names)}") from None
+            raise ConfigError(
+                f"unknown mode {mode!r}{did_you_mean(mode, self._names)}; the rig has {', '.join(self._names)}"
+            ) from None
 
     # --- cones of observation --------------------------------------------------------------------
     def visible(self, points: np.ndarray, gaze: np.ndarray) -> np.ndarray:

@@ -1,0 +1,29 @@
+"""``gazefg plot DIR``: re-draw a study's figures and tables from its saved results."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "re-draw the figures and tables of a study from its saved results"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("out", help="a study's output directory")
+
+
+def report(results) -> None:
+    """Print the summary table; write tables and figures next to the results."""
+    from ..plots import draw_all
+    from ..report import group_table, print_table, write_tables
+
+    rows = group_table(results)
+    print_table(results, rows)
+    written = write_tables(results, rows) + draw_all(results)
+    print(f"wrote {len(written)} files under {results.out} (tables/, figures/)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..report import load_results
+
+    report(load_results(args.out))
+    return 0

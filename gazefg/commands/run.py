@@ -1,0 +1,34 @@
+"""``gazefg run CONFIG --scenario S --policy P --seed N --out DIR``: one episode, with its tables and figures."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "run one episode of a study config and write its steps, summary and figures"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("config", help="study config (TOML), e.g. studies/paper.toml")
+    parser.add_argument("--scenario", help="scenario name (default: the config's first)")
+    parser.add_argument("--policy", help="policy name (default: the config's first)")
+    parser.add_argument("--estimator", help="estimator name (default: the config's first)")
+    parser.add_argument("--seed", type=int, default=0, help="the episode's seed (default 0)")
+    parser.add_argument("--steps", type=int, help="number of steps (default: the config's)")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--overwrite", action="store_true", help="discard results already in --out")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..config import load_config, single_run
+    from ..report import load_results
+    from ..study import RunSpec, run_study
+    from .plot import report
+
+    config = load_config(args.config)
+    scenario = args.scenario or config.scenarios[0].name
+    config.scenario(scenario)  # an unknown name is an error naming the config
+    config = single_run(config, scenario=scenario, policy=args.policy, estimator=args.estimator, steps=args.steps)
+    spec = RunSpec(scenario, config.study.policies[0], config.study.estimators[0], 0, args.seed)
+    run_study(config, args.out, overwrite=args.overwrite, executor="inline", progress=False, specs=[spec])
+    report(load_results(args.out))
+    return 0

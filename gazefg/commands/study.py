@@ -1,0 +1,39 @@
+"""``gazefg study CONFIG --out DIR``: run a whole study, print its table, write tables and figures."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "run a study (scenarios × policies × estimators × runs) into an output directory"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("config", help="study config (TOML), e.g. studies/paper.toml")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--runs", type=int, help="runs per scenario, policy and estimator (default: the config's)")
+    parser.add_argument("--seed", type=int, help="study seed (default: the config's)")
+    parser.add_argument("--resume", action="store_true", help="continue a study in --out, skipping finished runs")
+    parser.add_argument("--overwrite", action="store_true", help="discard results already in --out")
+    parser.add_argument("--executor", default="process", help="inline | process (default) | what is registered")
+    parser.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..config import load_config
+    from ..errors import StudyError
+    from ..report import load_results
+    from ..study import run_study
+    from .plot import report
+
+    if args.resume and args.overwrite:
+        raise StudyError("--resume and --overwrite contradict each other; choose one")
+    config = load_config(args.config)
+    try:
+        run_study(config, args.out, runs=args.runs, seed=args.seed, resume=args.resume, overwrite=args.overwrite,
+                  executor=args.executor, jobs=args.jobs, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"gazefg: interrupted; finished runs are kept in {args.out} — rerun with --resume to continue")
+        return 130
+    report(load_results(args.out))
+    return 0

@@ -1,0 +1,403 @@
+"""Study configuration: TOML in, typed and validated objects out.
+
+Every section is a frozen dataclass whose defaults are the paper's values (SPEC.md). A wrong key, a
+wrong type or a bad value raises :class:`~gazefg.errors.ConfigError` naming the file, the dotted key
+and what is allowed. Part parameters (``[estimators.NAME]``, ``[policies.NAME]``, ``[worlds.NAME]``)
+are the constructor keywords of the part, checked against its signature and by building it once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError
+from .registry import Registry, did_you_mean
+from .rig import PAPER_MODES_DEG, Camera, Rig
+from .scenario import Scenario, load_scenario
+
+__all__ = [
+    "RigConfig", "MotionConfig", "NavigationConfig", "StudySection", "StudyConfig", "load_config",
+    "config_from_dict", "single_run",
+]
+
+
+def _positive(v) -> str | None:
+    return None if v > 0 else "must be > 0"
+
+
+def _nonneg(v) -> str | None:
+    return None if v >= 0 else "must be >= 0"
+
+
+def _at_least_one(v) -> str | None:
+    return None if v >= 1 else "must be >= 1"
+
+
+def _variances(v) -> str | None:
+    return None if all(x > 0 for x in v) else "variances must be > 0"
+
+
+def _nonempty(v) -> str | None:
+    return None if len(v) > 0 else "must not be empty"
+
+
+def _fov(v) -> str | None:
+    return None if 0 < v <= 360 else "must be in (0, 360] degrees"
+
+
+def _check(fn, length: int | None = None):
+    return {"check": fn, "length": length}
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """``[rig]``: the cameras and the noise of what they measure (the paper's rig by default)."""
+
+    fov_deg: float = field(default=50.0, metadata=_check(_fov))
+    range_m: float = field(default=2.5, metadata=_check(_positive))
+    gaze_deg: dict[str, list[float]] = field(default_factory=lambda: {m: list(g) for m, g in PAPER_MODES_DEG.items()})
+    offsets_m: list[list[float]] = field(default_factory=lambda: [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    stereo_var: list[float] = field(default_factory=lambda: [0.01, 0.02], metadata=_check(_variances, 2))
+    bearing_var: float = field(default=0.05, metadata=_check(_positive))
+
+    def build(self) -> Rig:
+        """The :class:`~gazefg.rig.Rig` this section describes."""
+        names = ("left", "middle", "right") if len(self.offsets_m) == 3 else tuple(f"cam{i}" for i in range(len(self.offsets_m)))
+        cameras = tuple(
+            Camera(n, float(np.deg2rad(self.fov_deg)), self.range_m, (float(o[0]), float(o[1])))
+            for n, o in zip(names, self.offsets_m)
+        )
+        modes = {m: tuple(float(a) for a in np.deg2rad(g)) for m, g in self.gaze_deg.items()}
+        return Rig(cameras, modes, np.diag(self.stereo_var), self.bearing_var)
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """``[motion]``: control noise Q = diag(σv², σω²) of the executed control, (m/s)² and (rad/s)²."""
+
+    control_var: list[float] = field(default_factory=lambda: [0.01, 0.01], metadata=_check(_variances, 2))
+
+    @property
+    def control_cov(self) -> np.ndarray:
+        return np.diag(self.control_var)
+
+
+@dataclass(frozen=True)
+class NavigationConfig:
+    """``[navigation]``: the path follower (see :class:`~gazefg.navigation.Navigator`)."""
+
+    speed: float = field(default=0.1, metadata=_check(_positive))
+    switch_radius: float = field(default=0.2, metadata=_check(_positive))
+    lookahead: float = field(default=0.3, metadata=_check(_positive))
+    kp: float = field(default=2.0, metadata=_check(_nonneg))
+    ki: float = field(default=0.0, metadata=_check(_nonneg))
+    kd: float = field(default=0.0, metadata=_check(_nonneg))
+    omega_max: float = field(default=0.6, metadata=_check(_positive))
+
+
+@dataclass(frozen=True)
+class StudySection:
+    """``[study]``: the grid of scenarios × policies × estimators × runs, and the episode length."""
+
+    scenarios: list[str] = field(default_factory=list, metadata=_check(_nonempty))
+    name: str = "study"
+    seed: int = 2015
+    runs: int = field(default=10, metadata=_check(_at_least_one))
+    steps: int = field(default=150, metadata=_check(_at_least_one))
+    dt: float = field(default=1.0, metadata=_check(_positive))
+    policies: list[str] = field(default_factory=lambda: ["active", "fixed"], metadata=_check(_nonempty))
+    estimators: list[str] = field(default_factory=lambda: ["ekf"], metadata=_check(_nonempty))
+    world: str = "kinematic"
+    initial_mode: str = "a"
+
+
+_SECTIONS = {"study": StudySection, "rig": RigConfig, "motion": MotionConfig, "navigation": NavigationConfig}
+_PART_TABLES = ("estimators", "policies", "worlds")
+
+
+@dataclass(frozen=True, eq=False)
+class StudyConfig:
+    """A whole study config: its sections, the part parameters and the scenarios it names."""
+
+    path: str
+    study: StudySection
+    rig: RigConfig
+    motion: MotionConfig
+    navigation: NavigationConfig
+    estimators: dict[str, dict[str, Any]]
+    policies: dict[str, dict[str, Any]]
+    worlds: dict[str, dict[str, Any]]
+    scenarios: tuple[Scenario, ...]
+
+    def scenario(self, name: str) -> Scenario:
+        """The scenario called ``name``."""
+        for s in self.scenarios:
+            if s.name == name:
+                return s
+        names = [s.name for s in self.scenarios]
+        raise ConfigError(f"no scenario {name!r}{did_you_mean(name, names)}; the config has {', '.join(names)}",
+                          file=self.path)
+
+    # --- building the parts a run needs; constructor errors come back naming file and key -------
+    def build_rig(self) -> Rig:
+        """The rig of ``[rig]``."""
+        try:
+            return self.rig.build()
+        except ConfigError as exc:
+            raise exc.within(self.path) from None
+
+    def make_belief(self, scenario: Scenario, name: str):
+        """The estimator ``name`` with ``scenario``'s prior (robot frame at the start)."""
+        from .estimators import make_estimator
+
+        means, covs = scenario.robot_frame_prior()
+        return self._built("estimators", name, lambda: make_estimator(
+            name, means, covs, control_cov=self.motion.control_cov, **self.estimators.get(name, {})))
+
+    def make_policy(self, name: str, rig: Rig):
+        """The policy ``name`` for ``rig``."""
+        from .policy import make_policy
+
+        return self._built("policies", name, lambda: make_policy(name, rig, self.study.dt, **self.policies.get(name, {})))
+
+    def make_world(self, scenario: Scenario, rig: Rig):
+        """The configured world for ``scenario``."""
+        from .sim import WORLDS
+
+        name = self.study.world
+        return self._built("worlds", name, lambda: WORLDS.make(
+            name, scenario, rig=rig, control_cov=self.motion.control_cov, dt=self.study.dt, **self.worlds.get(name, {})))
+
+    def make_navigator(self, scenario: Scenario):
+        """The navigator over ``scenario``'s landmark sequence."""
+        from .navigation import Navigator
+
+        nav = dataclasses.asdict(self.navigation)
+        return self._built("navigation", None, lambda: Navigator(scenario.n_landmarks, dt=self.study.dt, **nav))
+
+    def _built(self, table: str, name: str | None, build):
+        try:
+            return build()
+        except ConfigError as exc:
+            raise exc.within(self.path, ".".join(p for p in (table, name) if p)) from None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Everything that determines the results (for output metadata and resume checks)."""
+        return {
+            **{k: dataclasses.asdict(getattr(self, k)) for k in _SECTIONS},
+            **{k: getattr(self, k) for k in _PART_TABLES},
+            "scenario_data": [s.to_dict() for s in self.scenarios],
+        }
+
+
+# --- the typed loader -------------------------------------------------------------------------
+def _type_name(hint) -> str:
+    origin = typing.get_origin(hint)
+    if origin is None:
+        return getattr(hint, "__name__", str(hint))
+    args = ", ".join(_type_name(a) for a in typing.get_args(hint))
+    return f"{origin.__name__}[{args}]"
+
+
+def _coerce(value: Any, hint: Any, key: str, file: str | None) -> Any:
+    """``value`` as the type ``hint`` names, or a ConfigError saying what was expected."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    bad = ConfigError(f"must be {_type_name(hint)}, got {value!r}", file=file, key=key)
+    if hint is inspect.Parameter.empty or hint is Any:
+        return value
+    if origin is typing.Union or str(origin) == "types.UnionType":
+        for option in args:
+            try:
+                return _coerce(value, option, key, file)
+            except ConfigError:
+                continue
+        raise bad
+    if hint is type(None):
+        if value is None:
+            return None
+        raise bad
+    if hint is bool:
+        if isinstance(value, bool):
+            return value
+        raise bad
+    if hint is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise bad
+    if hint is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not np.isfinite(value):
+                raise ConfigError(f"must be finite, got {value!r}", file=file, key=key)
+            return float(value)
+        raise bad
+    if hint is str:
+        if isinstance(value, str):
+            return value
+        raise bad
+    if origin in (list, tuple):
+        if not isinstance(value, list):
+            raise bad
+        item = args[0] if args else Any
+        return [_coerce(v, item, f"{key}[{i}]", file) for i, v in enumerate(value)]
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise bad
+        return {k: _coerce(v, args[1], f"{key}.{k}", file) for k, v in value.items()}
+    if hint is np.ndarray:
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise bad from None
+        return arr
+    raise bad
+
+
+def _section(cls: type, data: Any, file: str | None, prefix: str):
+    if not isinstance(data, dict):
+        raise ConfigError("must be a table", file=file, key=prefix)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            raise ConfigError(
+                f"unknown key{did_you_mean(key, fields)}; allowed: {', '.join(fields)}", file=file, key=f"{prefix}.{key}"
+            )
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for name, f in fields.items():
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError("is required", file=file, key=f"{prefix}.{name}")
+            continue
+        key = f"{prefix}.{name}"
+        value = _coerce(data[name], hints[name], key, file)
+        length = f.metadata.get("length")
+        if length is not None and len(value) != length:
+            raise ConfigError(f"must have {length} entries, got {len(value)}", file=file, key=key)
+        check = f.metadata.get("check")
+        problem = check(value) if check else None
+        if problem:
+            raise ConfigError(f"{problem}, got {data[name]!r}", file=file, key=key)
+        values[name] = value
+    return cls(**values)
+
+
+def _part_params(registry: Registry, table: Any, file: str | None, prefix: str) -> dict[str, dict[str, Any]]:
+    """``[prefix.NAME]`` tables: each NAME registered, each key a typed constructor keyword."""
+    if not isinstance(table, dict):
+        raise ConfigError("must be a table of tables", file=file, key=prefix)
+    out: dict[str, dict[str, Any]] = {}
+    for name, params in table.items():
+        at = f"{prefix}.{name}"
+        try:
+            cls = registry.cls(name)
+        except ConfigError as exc:
+            raise exc.within(file, at) from None
+        if not isinstance(params, dict):
+            raise ConfigError("must be a table of parameters", file=file, key=at)
+        try:
+            registry.check_params(name, params)
+        except ConfigError as exc:
+            raise exc.within(file, at) from None
+        hints = typing.get_type_hints(cls.__init__)
+        out[name] = {k: _coerce(v, hints.get(k, Any), f"{at}.{k}", file) for k, v in params.items()}
+    return out
+
+
+def config_from_dict(data: dict[str, Any], path: str | None = None) -> StudyConfig:
+    """Validate a parsed config; scenario paths are relative to ``path``'s directory."""
+    from .estimators import ESTIMATORS
+    from .policy import POLICIES
+    from .sim import WORLDS
+
+    registries = {"estimators": ESTIMATORS, "policies": POLICIES, "worlds": WORLDS}
+    allowed = (*_SECTIONS, *_PART_TABLES)
+    for key in data:
+        if key not in allowed:
+            raise ConfigError(f"unknown section{did_you_mean(key, allowed)}; allowed: {', '.join(allowed)}",
+                              file=path, key=key)
+    if "study" not in data:
+        raise ConfigError("is required (it names the scenarios)", file=path, key="study")
+    sections = {name: _section(cls, data.get(name, {}), path, name) for name, cls in _SECTIONS.items()}
+    parts = {name: _part_params(registries[name], data.get(name, {}), path, name) for name in _PART_TABLES}
+    study: StudySection = sections["study"]
+
+    for key, registry, names in (("policies", POLICIES, study.policies), ("estimators", ESTIMATORS, study.estimators),
+                                 ("world", WORLDS, [study.world])):
+        for i, name in enumerate(names):
+            try:
+                registry.cls(name)
+            except ConfigError as exc:
+                raise exc.within(path, f"study.{key}" if key == "world" else f"study.{key}[{i}]") from None
+
+    base = Path(path).parent if path else Path(".")
+    scenarios = []
+    for i, entry in enumerate(study.scenarios):
+        file = base / entry
+        if not file.is_file():
+            raise ConfigError(f"scenario file {str(file)!r} not found", file=path, key=f"study.scenarios[{i}]")
+        scenarios.append(load_scenario(file))
+    names = [s.name for s in scenarios]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"scenario names must be unique, got {names}", file=path, key="study.scenarios")
+
+    config = StudyConfig(path=path or "<config>", scenarios=tuple(scenarios), **sections, **parts)
+    _dry_build(config)
+    return config
+
+
+def _dry_build(config: StudyConfig) -> None:
+    """Build every part once so a bad parameter value fails now, naming its key, not mid-study."""
+    rig = config.build_rig()
+    scenario = config.scenarios[0]
+    for name in config.study.policies:
+        config.make_policy(name, rig)
+    for name in config.study.estimators:
+        config.make_belief(scenario, name)
+    config.make_world(scenario, rig).close()
+    config.make_navigator(scenario)
+    try:
+        rig.mode_index(config.study.initial_mode)
+    except ConfigError as exc:
+        raise exc.within(config.path, "study.initial_mode") from None
+
+
+def single_run(config: StudyConfig, scenario: str, policy: str | None = None, estimator: str | None = None,
+               steps: int | None = None) -> StudyConfig:
+    """``config`` narrowed to one scenario, policy and estimator (any registered name), for one episode."""
+    chosen = config.scenario(scenario)
+    study = dataclasses.replace(
+        config.study,
+        policies=[policy or config.study.policies[0]],
+        estimators=[estimator or config.study.estimators[0]],
+        steps=config.study.steps if steps is None else steps,
+        runs=1,
+    )
+    if study.steps < 1:
+        raise ConfigError(f"--steps must be >= 1, got {study.steps}")
+    narrowed = dataclasses.replace(config, study=study, scenarios=(chosen,))
+    _dry_build(narrowed)
+    return narrowed
+
+
+def load_config(path: str | Path) -> StudyConfig:
+    """Read, validate and resolve a study config file (``studies/paper.toml``)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError("config file not found", file=str(path)) from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read: {exc.strerror}", file=str(path)) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", file=str(path)) from None
+    return config_from_dict(data, str(path))

@@ -1,0 +1,139 @@
+"""The study's figures (matplotlib, PNG, and PDF for the paper's figures), drawn from saved results."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only: no display on robots, CI or servers
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Ellipse  # noqa: E402
+from scipy import stats  # noqa: E402
+
+from .report import Results  # noqa: E402
+
+__all__ = ["draw_all", "trajectories", "entropy", "modes", "confidence_ellipse"]
+
+_STYLE = {"active": ("tab:blue", "-"), "fixed": ("tab:orange", "--"), "random": ("tab:green", ":")}
+_LANDMARK_COLOURS = ("tab:red", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+
+
+def _style(policy: str, i: int) -> tuple[str, str]:
+    return _STYLE.get(policy, (f"C{i + 3}", "-."))
+
+
+def confidence_ellipse(mean: np.ndarray, cov: np.ndarray, level: float = 0.5, **kwargs) -> Ellipse:
+    """The ``level`` confidence ellipse of a 2-D Gaussian (50 % by default, like the paper's figures)."""
+    values, vectors = np.linalg.eigh(cov)
+    scale = np.sqrt(stats.chi2.ppf(level, 2) * values)
+    angle_deg = np.degrees(np.arctan2(vectors[1, 1], vectors[0, 1]))
+    return Ellipse(tuple(mean), 2 * scale[1], 2 * scale[0], angle=angle_deg, **kwargs)
+
+
+def _save(fig, path: Path, pdf: bool) -> list[Path]:
+    fig.savefig(path.with_suffix(".png"), dpi=120)
+    written = [path.with_suffix(".png")]
+    if pdf:
+        fig.savefig(path.with_suffix(".pdf"))
+        written.append(path.with_suffix(".pdf"))
+    plt.close(fig)
+    return written
+
+
+def trajectories(results: Results, scenario: str, folder: Path) -> list[Path]:
+    """True trajectories of every run, both policies, with the priors' 50 % ellipses (paper Fig. 3)."""
+    sc = results.scenarios[scenario]
+    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    for i, group in enumerate(g for g in results.groups() if g[0] == scenario):
+        colour, line = _style(group[1], i)
+        for k, run in enumerate(results.runs_of(group)):
+            label = f"{group[1]} ({group[2]})" if k == 0 else None
+            ax.plot(run["true_x"], run["true_y"], line, color=colour, lw=0.8, alpha=0.5, label=label)
+    for j, (true, mean, cov) in enumerate(zip(sc.landmarks, sc.prior_means, sc.prior_covs)):
+        c = _LANDMARK_COLOURS[j % len(_LANDMARK_COLOURS)]
+        ax.add_patch(confidence_ellipse(mean, cov, fill=False, ls=":", color=c))
+        ax.plot(*mean, "o", color=c, mfc="white")
+        ax.plot(*true, "D", color=c, label=f"landmark {j + 1}: true (◆), prior (○)")
+    ax.plot(sc.start[0], sc.start[1], "k^", ms=9, label="start")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    n = max((len(results.runs_of(g)) for g in results.groups() if g[0] == scenario), default=0)
+    ax.set_title(f"{scenario}: true trajectories ({n} runs per policy), priors with 50 % ellipses")
+    ax.legend(fontsize=7, loc="best")
+    ax.grid(alpha=0.3)
+    return _save(fig, folder / f"trajectories_{scenario}", pdf=True)
+
+
+def entropy(results: Results, scenario: str, folder: Path) -> list[Path]:
+    """Mean differential entropy of the belief over time with 95 % confidence intervals (paper Fig. 4)."""
+    dt = float(results.meta["config"]["study"]["dt"])
+    fig, ax = plt.subplots(figsize=(7.0, 4.0))
+    for i, group in enumerate(g for g in results.groups() if g[0] == scenario):
+        runs = results.runs_of(group)
+        h = np.array([r["entropy"] for r in runs])  # (runs, steps)
+        mean = h.mean(axis=0)
+        if len(runs) > 1:
+            half = stats.t.ppf(0.975, len(runs) - 1) * h.std(axis=0, ddof=1) / np.sqrt(len(runs))
+        else:
+            half = np.zeros_like(mean)
+        t = runs[0]["t"] * dt
+        colour, line = _style(group[1], i)
+        ax.plot(t, mean, line, color=colour, label=f"{group[1]} ({group[2]}), mean of {len(runs)}")
+        ax.fill_between(t, mean - half, mean + half, color=colour, alpha=0.2, lw=0)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("differential entropy [nats]")
+    ax.set_title(f"{scenario}: belief entropy, mean and 95 % CI over runs")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, folder / f"entropy_{scenario}", pdf=True)
+
+
+def modes(results: Results, scenario: str, folder: Path, run: int = 0) -> list[Path]:
+    """Camera mode and belief entropy over time for one run of each adaptive policy (paper Fig. 6)."""
+    names = list(results.meta["config"]["rig"]["gaze_deg"])
+    dt = float(results.meta["config"]["study"]["dt"])
+    groups = [g for g in results.groups() if g[0] == scenario and g[1] != "fixed"]
+    written: list[Path] = []
+    for group in groups:
+        chosen = [r for r in results.runs_of(group) if int(r["run"][0]) == run]
+        if not chosen:
+            continue
+        r = chosen[0]
+        t = r["t"] * dt
+        fig, ax = plt.subplots(figsize=(7.5, 3.6))
+        current = r["current"].astype(int)
+        done = r["done"] == "true"
+        for j in np.unique(current):
+            span = t[(current == j) & ~done]
+            if len(span):
+                ax.axvspan(span[0], span[-1] + dt, color=_LANDMARK_COLOURS[(j - 1) % len(_LANDMARK_COLOURS)],
+                           alpha=0.12, lw=0, label=f"heading to landmark {j}")
+        if done.any():
+            ax.axvspan(t[done][0], t[-1] + dt, color="0.5", alpha=0.12, lw=0, label="stopped after the last")
+        index = np.array([names.index(m) for m in r["mode"]])
+        ax.step(t, index, where="post", color="k", lw=1.2, label="mode")
+        ax.set_yticks(range(len(names)), names)
+        ax.set_ylabel("camera mode")
+        ax.set_xlabel("time [s]")
+        twin = ax.twinx()
+        twin.plot(t, r["entropy"], color="tab:red", lw=1.0)
+        twin.set_ylabel("differential entropy [nats]", color="tab:red")
+        ax.set_title(f"{scenario}: camera mode over time, {group[1]} ({group[2]}) run {run}")
+        ax.legend(fontsize=7, loc="upper right")
+        written += _save(fig, folder / f"modes_{scenario}_{group[1]}_{group[2]}", pdf=True)
+    return written
+
+
+def draw_all(results: Results) -> list[Path]:
+    """Every figure of the study into ``OUT/figures``; returns the files written."""
+    folder = results.out / "figures"
+    folder.mkdir(exist_ok=True)
+    written: list[Path] = []
+    for scenario in dict.fromkeys(g[0] for g in results.groups()):
+        written += trajectories(results, scenario, folder)
+        written += entropy(results, scenario, folder)
+        written += modes(results, scenario, folder)
+    return written

@@ -1,0 +1,143 @@
+"""Reading a study's results back, and the tables it reports (terminal, CSV, Markdown)."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import StudyError
+from .scenario import Scenario, scenario_from_dict
+from .files import csv_text, read_csv, write_atomic
+from .study import META_FILE
+
+__all__ = ["Results", "load_results", "group_table", "print_table", "write_tables"]
+
+Group = tuple[str, str, str]  # scenario, policy, estimator
+
+
+@dataclass(frozen=True, eq=False)
+class Results:
+    """A study's saved results.
+
+    Attributes:
+        out: the output directory.
+        meta: the study's ``study.json`` (resolved config and run plan).
+        scenarios: the scenarios by name.
+        summary: rows of ``summary.csv``.
+        runs: per run (scenario, policy, estimator, run) → column → array over steps.
+    """
+
+    out: Path
+    meta: dict[str, Any]
+    scenarios: dict[str, Scenario]
+    summary: list[dict[str, str]]
+    runs: dict[tuple[str, str, str, int], dict[str, np.ndarray]]
+
+    def groups(self) -> list[Group]:
+        """(scenario, policy, estimator) in the study's order."""
+        seen: dict[Group, None] = {}
+        for row in self.summary:
+            seen.setdefault((row["scenario"], row["policy"], row["estimator"]), None)
+        return list(seen)
+
+    def runs_of(self, group: Group) -> list[dict[str, np.ndarray]]:
+        return [v for k, v in self.runs.items() if k[:3] == group]
+
+
+def _column(values: list[str]) -> np.ndarray:
+    try:
+        return np.array([float(v) if v != "" else np.nan for v in values])
+    except ValueError:
+        return np.array(values)
+
+
+def load_results(out: str | Path) -> Results:
+    """Read ``OUT/study.json``, ``summary.csv`` and ``steps.csv``."""
+    out = Path(out)
+    meta_file = out / META_FILE
+    if not meta_file.is_file():
+        raise StudyError(f"{out} holds no study results ({META_FILE} not found)")
+    meta = json.loads(meta_file.read_text())
+    scenarios = {d["name"]: scenario_from_dict(d) for d in meta["config"]["scenario_data"]}
+    summary = read_csv(out / "summary.csv") if (out / "summary.csv").stat().st_size else []
+    by_run: dict[tuple[str, str, str, int], dict[str, list[str]]] = defaultdict(lambda: defaultdict(list))
+    if (out / "steps.csv").is_file() and (out / "steps.csv").stat().st_size:
+        for row in read_csv(out / "steps.csv"):
+            cols = by_run[(row["scenario"], row["policy"], row["estimator"], int(row["run"]))]
+            for k, v in row.items():
+                cols[k].append(v)
+    runs = {k: {c: _column(v) for c, v in cols.items()} for k, cols in by_run.items()}
+    return Results(out, meta, scenarios, summary, runs)
+
+
+def group_table(results: Results) -> list[dict[str, Any]]:
+    """One row per (scenario, policy, estimator): visits, first sightings, final entropy."""
+    rows = []
+    for group in results.groups():
+        runs = [r for r in results.summary if (r["scenario"], r["policy"], r["estimator"]) == group]
+        n_landmarks = results.scenarios[group[0]].n_landmarks
+        visited = np.array([int(r["visited"]) for r in runs])
+        all_four = np.array([r["visited_all"] == "true" for r in runs])
+        entropy = np.array([float(r["final_entropy"]) for r in runs])
+        row: dict[str, Any] = {
+            "scenario": group[0], "policy": group[1], "estimator": group[2], "runs": len(runs),
+            "visited_all": int(all_four.sum()), "visited_all_pct": 100.0 * all_four.mean(),
+            "visited_mean": visited.mean(), "final_entropy_mean": entropy.mean(),
+            "final_entropy_sd": entropy.std(ddof=1) if len(runs) > 1 else 0.0,
+        }
+        for j in range(1, n_landmarks + 1):
+            seen = np.array([float(r[f"first_seen_{j}"]) for r in runs if r[f"first_seen_{j}"] != ""])
+            row[f"seen_{j}"] = len(seen)
+            row[f"first_seen_{j}_median"] = float(np.median(seen)) if len(seen) else np.nan
+        rows.append(row)
+    return rows
+
+
+def _cells(row: dict[str, Any], n_landmarks: int) -> list[str]:
+    first = [
+        "—" if not row[f"seen_{j}"] else f"{row[f'first_seen_{j}_median']:.0f} ({row[f'seen_{j}']})"
+        for j in range(1, n_landmarks + 1)
+    ]
+    return [row["scenario"], row["policy"], row["estimator"], str(row["runs"]),
+            f"{row['visited_all']} ({row['visited_all_pct']:.0f} %)", f"{row['visited_mean']:.2f}",
+            f"{row['final_entropy_mean']:.2f} ± {row['final_entropy_sd']:.2f}", *first]
+
+
+def _headers(n_landmarks: int) -> list[str]:
+    return ["scenario", "policy", "estimator", "runs", "all visited", "visited", "final H [nats]",
+            *[f"L{j} seen [step] (runs)" for j in range(1, n_landmarks + 1)]]
+
+
+def print_table(results: Results, rows: list[dict[str, Any]]) -> None:
+    """The summary per scenario, policy and estimator, on the terminal (first sightings: median step)."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    console = Console(width=None if Console().is_terminal else 140)
+    for scenario in dict.fromkeys(r["scenario"] for r in rows):
+        n = results.scenarios[scenario].n_landmarks
+        table = Table(title=f"{results.meta['config']['study']['name']} — {scenario}")
+        for h in _headers(n)[1:]:
+            table.add_column(escape(h), justify="left" if h in ("policy", "estimator") else "right")
+        for row in rows:
+            if row["scenario"] == scenario:
+                table.add_row(*_cells(row, n)[1:])
+        console.print(table)
+
+
+def write_tables(results: Results, rows: list[dict[str, Any]]) -> list[Path]:
+    """``tables/summary.csv`` (numbers) and ``tables/summary.md`` (the printed table)."""
+    folder = results.out / "tables"
+    folder.mkdir(exist_ok=True)
+    n = max((s.n_landmarks for s in results.scenarios.values()), default=0)
+    write_atomic(folder / "summary.csv", csv_text(rows) if rows else "")
+    lines = ["| " + " | ".join(_headers(n)) + " |", "|" + "---|" * len(_headers(n))]
+    lines += ["| " + " | ".join(_cells(r, results.scenarios[r["scenario"]].n_landmarks)) + " |" for r in rows]
+    write_atomic(folder / "summary.md", "\n".join(lines) + "\n")
+    return [folder / "summary.csv", folder / "summary.md"]

@@ -1,0 +1,317 @@
+"""Studies: a grid of scenarios × policies × estimators × runs, each run an independent seeded episode.
+
+Runs go through a pluggable executor (in-process, a local process pool, …). Each finished run is
+written at once, atomically, under ``OUT/runs/``; the combined ``summary.csv`` and ``steps.csv`` are
+rebuilt from those files, so a study stopped at any point keeps every finished run and ``--resume``
+continues it. Seeds: run r of every scenario, policy and estimator gets the same seed (common random
+numbers), derived from the study seed.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import shutil
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import StudyConfig
+from .errors import StudyError
+from .files import csv_text, read_csv, write_atomic
+from .loop import StepRecord, run_episode
+from .registry import Registry
+from .scenario import Scenario
+
+__all__ = ["RunSpec", "RunResult", "run_seed", "plan_runs", "run_one", "run_study", "EXECUTORS",
+           "InlineExecutor", "ProcessExecutor", "assemble", "finished_keys"]
+
+RUNS_DIR = "runs"
+META_FILE = "study.json"
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One episode of a study."""
+
+    scenario: str
+    policy: str
+    estimator: str
+    run: int
+    seed: int
+
+    @property
+    def key(self) -> str:
+        """File stem of the run's results."""
+        return f"{self.scenario}__{self.policy}__{self.estimator}__{self.run:03d}"
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a finished run hands back: its summary row and its per-step rows."""
+
+    spec: RunSpec
+    summary: dict[str, Any]
+    steps: list[dict[str, Any]]
+
+
+def run_seed(study_seed: int, run: int) -> int:
+    """The seed of run ``run`` (0-based) of a study seeded with ``study_seed``."""
+    return int(np.random.SeedSequence([int(study_seed), int(run)]).generate_state(1)[0])
+
+
+def plan_runs(config: StudyConfig, runs: int | None = None, seed: int | None = None) -> list[RunSpec]:
+    """Every run of the study, in the order results are reported."""
+    n = config.study.runs if runs is None else runs
+    if n < 1:
+        raise StudyError(f"--runs must be >= 1, got {n}")
+    base = config.study.seed if seed is None else seed
+    return [
+        RunSpec(s.name, p, e, r, run_seed(base, r))
+        for s in config.scenarios
+        for p in config.study.policies
+        for e in config.study.estimators
+        for r in range(n)
+    ]
+
+
+# --- one run ----------------------------------------------------------------------------------
+def run_one(config: StudyConfig, spec: RunSpec, on_step: Callable[[StepRecord], None] | None = None) -> RunResult:
+    """Run one episode of ``spec`` and turn its records into table rows."""
+    scenario = config.scenario(spec.scenario)
+    rig = config.build_rig()
+    world = config.make_world(scenario, rig)
+    try:
+        records = run_episode(
+            world,
+            config.make_belief(scenario, spec.estimator),
+            config.make_policy(spec.policy, rig),
+            config.make_navigator(scenario),
+            rig,
+            steps=config.study.steps,
+            seed=spec.seed,
+            dt=config.study.dt,
+            initial_mode=config.study.initial_mode,
+            on_step=on_step,
+        )
+    finally:
+        world.close()
+    steps = [step_row(config.study.name, spec, r, rig.mode_names) for r in records]
+    return RunResult(spec, summary_row(spec, records, scenario), steps)
+
+
+def _f(x: float) -> float | str:
+    return "" if x is None or not np.isfinite(x) else float(x)
+
+
+def step_row(study: str, spec: RunSpec, r: StepRecord, mode_names: tuple[str, ...]) -> dict[str, Any]:
+    """One row of ``steps.csv``: the fields of DESIGN.md's per-step table (landmarks 1-based)."""
+    d = r.decision
+    chosen = mode_names.index(d.mode)
+    row: dict[str, Any] = {
+        "study": study, "scenario": spec.scenario, "estimator": spec.estimator, "policy": spec.policy,
+        "run": spec.run, "seed": spec.seed, "t": r.t,
+    }
+    pose = r.true_pose if r.true_pose is not None else np.full(3, np.nan)
+    row.update(true_x=_f(pose[0]), true_y=_f(pose[1]), true_theta_rad=_f(pose[2]),
+               odom_x=float(r.odom_pose[0]), odom_y=float(r.odom_pose[1]), odom_theta_rad=float(r.odom_pose[2]),
+               v=r.control[0], omega=r.control[1], observed_mode=r.observed_mode, mode=d.mode,
+               n_obs=r.n_obs, seen=";".join(str(j + 1) for j in r.seen), current=r.current + 1,
+               done=str(r.done).lower(), entropy=_f(r.entropy))
+    has_scores = len(d.scores) == len(mode_names)
+    row.update(gain_current=_f(d.gain_current[chosen]) if has_scores else "",
+               gain_next=_f(d.gain_next[chosen]) if has_scores else "",
+               switch_cost=d.switch_cost,
+               reward=_f(d.scores[chosen]) if has_scores else "")
+    for m, name in enumerate(mode_names):
+        row[f"score_{name}"] = _f(d.scores[m]) if has_scores else ""
+    for j, (mu, cov) in enumerate(zip(r.means, r.covs), start=1):
+        row.update({f"l{j}_x": float(mu[0]), f"l{j}_y": float(mu[1]), f"l{j}_sxx": float(cov[0, 0]),
+                    f"l{j}_sxy": float(cov[0, 1]), f"l{j}_syy": float(cov[1, 1])})
+        true = r.true_landmarks_robot[j - 1] if r.true_landmarks_robot is not None else (np.nan, np.nan)
+        row.update({f"l{j}_true_x": _f(true[0]), f"l{j}_true_y": _f(true[1])})
+        row[f"visited_{j}"] = "" if r.visited is None else str(bool(r.visited[j - 1])).lower()
+    row.update(t_estimate_ms=r.t_estimate_ms, t_decide_ms=r.t_decide_ms)
+    row.update(r.info)
+    return row
+
+
+def summary_row(spec: RunSpec, records: list[StepRecord], scenario: Scenario) -> dict[str, Any]:
+    """One row of ``summary.csv``: visits, first sightings (step, empty if never), final entropy."""
+    n = scenario.n_landmarks
+    visited = records[-1].visited if records and records[-1].visited is not None else np.zeros(n, bool)
+    first_seen = {}
+    for r in records:
+        for j in r.seen:
+            first_seen.setdefault(j, r.t)
+    row: dict[str, Any] = {"scenario": spec.scenario, "policy": spec.policy, "estimator": spec.estimator,
+                           "run": spec.run, "seed": spec.seed, "visited": int(visited.sum()),
+                           "visited_all": str(bool(visited.all())).lower()}
+    row.update({f"first_seen_{j + 1}": first_seen.get(j, "") for j in range(n)})
+    row["final_entropy"] = _f(records[-1].entropy) if records else ""
+    row["steps"] = len(records)
+    return row
+
+
+# --- executors --------------------------------------------------------------------------------
+class InlineExecutor:
+    """Runs everything in this process, in order (tests, debugging)."""
+
+    def __init__(self, jobs: int | None = None):
+        del jobs  # one process, whatever is asked
+
+    def imap(self, fn: Callable, items: Iterable) -> Iterator:
+        for item in items:
+            yield fn(item)
+
+    def shutdown(self) -> None:
+        pass
+
+
+class ProcessExecutor:
+    """A local process pool (default: one worker per core); yields results as runs finish."""
+
+    def __init__(self, jobs: int | None = None):
+        self.jobs = jobs or os.cpu_count() or 1
+        self._pool: ProcessPoolExecutor | None = None
+
+    def imap(self, fn: Callable, items: Iterable) -> Iterator:
+        self._pool = ProcessPoolExecutor(max_workers=self.jobs)
+        pending = {self._pool.submit(fn, item) for item in items}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                yield future.result()
+
+    def shutdown(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+#: name → "module:Class"; an executor takes ``jobs`` and offers ``imap(fn, items)`` and ``shutdown()``.
+EXECUTORS = Registry(
+    "executor",
+    {
+        "inline": "gazefg.study:InlineExecutor",
+        "process": "gazefg.study:ProcessExecutor",
+    },
+)
+
+
+# --- files ------------------------------------------------------------------------------------
+def _save_run(out: Path, result: RunResult) -> None:
+    runs = out / RUNS_DIR
+    write_atomic(runs / f"{result.spec.key}.steps.csv", csv_text(result.steps))
+    # the summary goes last: its presence marks the run as finished
+    write_atomic(runs / f"{result.spec.key}.json", json.dumps(result.summary))
+
+
+def finished_keys(out: Path) -> set[str]:
+    """Keys of the runs whose results are complete in ``out``."""
+    runs = out / RUNS_DIR
+    return {p.name[: -len(".json")] for p in runs.glob("*.json")} if runs.is_dir() else set()
+
+
+def assemble(out: str | Path) -> list[dict[str, Any]]:
+    """Rebuild ``summary.csv`` and ``steps.csv`` from the finished runs, in the study's order."""
+    out = Path(out)
+    meta = json.loads((out / META_FILE).read_text())
+    done = finished_keys(out)
+    summaries, steps = [], []
+    for spec in (RunSpec(**s) for s in meta["plan"]):
+        if spec.key not in done:
+            continue
+        summaries.append(json.loads((out / RUNS_DIR / f"{spec.key}.json").read_text()))
+        steps.extend(read_csv(out / RUNS_DIR / f"{spec.key}.steps.csv"))  # re-written: columns may differ
+    write_atomic(out / "summary.csv", csv_text(summaries) if summaries else "")
+    write_atomic(out / "steps.csv", csv_text(steps) if steps else "")
+    return summaries
+
+
+def _prepare(out: Path, config: StudyConfig, plan: list[RunSpec], resume: bool, overwrite: bool) -> set[str]:
+    meta = {"config": config.to_dict(), "config_path": config.path, "plan": [asdict(s) for s in plan]}
+    meta_file = out / META_FILE
+    if meta_file.exists() and not overwrite:
+        old = json.loads(meta_file.read_text())
+        if not resume:
+            raise StudyError(
+                f"{out} already holds a study ({len(finished_keys(out))} finished runs); pass --resume to "
+                f"continue it or --overwrite to start again"
+            )
+        if old.get("config") != json.loads(json.dumps(meta["config"])) or old.get("plan") != meta["plan"]:
+            raise StudyError(f"{out} holds a study with another config, seed or run count; --resume needs the same")
+    elif overwrite and out.exists():
+        for name in (RUNS_DIR, META_FILE, "summary.csv", "steps.csv", "figures", "tables"):
+            target = out / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            elif target.exists():
+                target.unlink()
+    (out / RUNS_DIR).mkdir(parents=True, exist_ok=True)
+    write_atomic(meta_file, json.dumps(meta, indent=1))
+    return finished_keys(out)
+
+
+def run_study(
+    config: StudyConfig,
+    out: str | Path,
+    *,
+    runs: int | None = None,
+    seed: int | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    executor: str = "process",
+    jobs: int | None = None,
+    progress: bool = True,
+    specs: list[RunSpec] | None = None,
+) -> list[dict[str, Any]]:
+    """Run (or continue) a study into ``out``; returns the summary rows of every finished run.
+
+    ``specs`` replaces the planned runs (``gazefg run`` passes one run with its own seed).
+    Interrupted (Ctrl-C), it keeps the finished runs, rebuilds the combined tables and re-raises.
+    """
+    out = Path(out)
+    plan = plan_runs(config, runs, seed) if specs is None else list(specs)
+    done = _prepare(out, config, plan, resume, overwrite)
+    todo = [spec for spec in plan if spec.key not in done]
+    pool = EXECUTORS.make(executor, jobs=jobs)
+    bar = _Bar(progress, len(plan), len(plan) - len(todo))
+    try:
+        for result in pool.imap(functools.partial(run_one, config), todo):
+            _save_run(out, result)
+            bar.advance()
+    except BaseException:
+        assemble(out)  # whatever finished stays readable in the combined tables
+        raise
+    finally:
+        pool.shutdown()
+        bar.close()
+    return assemble(out)
+
+
+class _Bar:
+    """A rich progress bar over runs, or nothing."""
+
+    def __init__(self, enabled: bool, total: int, completed: int):
+        self._progress = None
+        if enabled:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+            self._progress = Progress("[progress.description]{task.description}", BarColumn(),
+                                      MofNCompleteColumn(), TimeRemainingColumn(), transient=False)
+            self._progress.start()
+            self._task = self._progress.add_task("runs", total=total, completed=completed)
+
+    def advance(self) -> None:
+        if self._progress is not None:
+            self._progress.advance(self._task)
+
+    def close(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+

@@ -1,0 +1,172 @@
+"""Conformance checks for estimators and worlds, and the straightforward reference of the MI reward.
+
+``check_estimator`` and ``check_world`` are what a new part must pass (scikit-learn's
+``check_estimator``, Gymnasium's ``check_env``); the test suite runs them over every registered name.
+``reference_kl_samples`` is the readable loop — one filterpy EKF per hypothetical update — that the
+vectorised reward is tested against and benchmarked against.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from itertools import combinations
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from .belief import Belief
+from .errors import EstimatorError
+from .models import bearing, bearing_jacobian, wrap_angle
+from .rig import Rig
+from .types import Control, Observation
+from .world import Truth, World
+
+__all__ = ["reference_kl_samples", "check_estimator", "check_world"]
+
+
+def _kl(mean_q, cov_q, mean_p, cov_p) -> float:
+    """KL(q ‖ p) of 2-D Gaussians, written out with numpy.linalg (independent of gazefg.reward)."""
+    p_inv = np.linalg.inv(cov_p)
+    d = mean_p - mean_q
+    return 0.5 * (np.trace(p_inv @ cov_q) + d @ p_inv @ d - len(d) + np.log(np.linalg.det(cov_p) / np.linalg.det(cov_q)))
+
+
+def reference_kl_samples(means: np.ndarray, covs: np.ndarray, rig: Rig, samples: int,
+                         rng: np.random.Generator) -> np.ndarray:
+    """Per-draw KL of every mode, one draw at a time with a fresh filterpy EKF per hypothetical update.
+
+    Draws the same random numbers, in the same order, as
+    :func:`gazefg.reward.mi.landmark_kl_samples`, so the two must agree to rounding. Shape (L, K, M).
+    """
+    means = np.asarray(means, dtype=float)
+    covs = np.asarray(covs, dtype=float)
+    L, M, C = len(means), len(rig.mode_names), len(rig.cameras)
+    normal = rng.standard_normal((L, samples * M, 2))
+    bearing_noise = rng.standard_normal((L, samples, M, 1))
+    stereo_noise = rng.standard_normal((L, samples, M, max(C * (C - 1) // 2, 1), 2))
+    chol_w = np.linalg.cholesky(rig.stereo_cov)
+    out = np.zeros((L, samples, M))
+    for l in range(L):
+        chol = np.linalg.cholesky(covs[l])
+        for k in range(samples):
+            for m in range(M):
+                x = means[l] + chol @ normal[l, k * M + m]
+                plan = rig.observation_plan(rig.visible(x, rig.gazes[m]))
+                if not plan:
+                    continue
+                kf = ExtendedKalmanFilter(dim_x=2, dim_z=2)
+                kf.x, kf.P = means[l].copy(), covs[l].copy()
+                for i, (kind, cams) in enumerate(plan):
+                    if kind == "stereo":
+                        z = x + chol_w @ stereo_noise[l, k, m, i]
+                        kf.update(z, lambda s: np.eye(2), lambda s: s, R=rig.stereo_cov)
+                    else:
+                        o = rig.camera_offsets[cams[0]]
+                        z = np.array([bearing(x, o) + np.sqrt(rig.bearing_var) * bearing_noise[l, k, m, 0]])
+                        kf.update(z, lambda s: bearing_jacobian(s, o), lambda s: np.atleast_1d(bearing(s, o)),
+                                  R=np.array([[rig.bearing_var]]), residual=lambda a, b: wrap_angle(a - b))
+                out[l, k, m] = _kl(kf.x, kf.P, means[l], covs[l])
+    return out
+
+
+def _fail(what: str, detail: str) -> None:
+    raise AssertionError(f"{what}: {detail}")
+
+
+def _assert_spd(covs: np.ndarray, what: str) -> None:
+    if not np.allclose(covs, np.swapaxes(covs, -1, -2), atol=1e-9):
+        _fail(what, "covariances are not symmetric")
+    if np.any(np.linalg.eigvalsh(covs) <= 0):
+        _fail(what, "covariances are not positive definite")
+
+
+def check_estimator(make: Callable[[np.ndarray, np.ndarray], Belief], rig: Rig | None = None) -> None:
+    """Check that ``make(prior_means, prior_covs)`` builds a conforming :class:`Belief`.
+
+    Shapes, SPD covariances, the prior as the start, an empty update is a no-op, copies are
+    independent, what-ifs leave the belief alone, a stereo look shrinks uncertainty, MI ≥ 0 with the
+    right shape and seeded determinism, and an observation of an unknown landmark is an error.
+    """
+    rig = rig or Rig.paper()
+    means = np.array([[2.0, 0.2], [3.0, 1.5], [1.0, -1.0]])
+    covs = np.array([np.diag([0.25, 0.2]), np.eye(2) * 0.36, np.array([[0.5, 0.1], [0.1, 0.3]])])
+    belief = make(means, covs)
+    if not isinstance(belief, Belief):
+        _fail("protocol", f"{type(belief).__name__} does not implement gazefg.belief.Belief")
+    m, c = belief.landmarks()
+    if m.shape != (3, 2) or c.shape != (3, 2, 2):
+        _fail("landmarks()", f"shapes {m.shape}, {c.shape}, expected (3, 2), (3, 2, 2)")
+    if not (np.allclose(m, means, atol=1e-6) and np.allclose(c, covs, atol=1e-6)):
+        _fail("landmarks()", "a new belief does not return its prior")
+    if not np.isfinite(belief.entropy()):
+        _fail("entropy()", "not finite")
+
+    twin = belief.copy()
+    twin.update([])
+    if not all(np.allclose(a, b) for a, b in zip(twin.landmarks(), belief.landmarks())):
+        _fail("update([])", "an empty update changed the belief")
+
+    before = [x.copy() for x in belief.landmarks()]
+    twin.predict(Control(0.1, 0.1), 1.0)
+    twin.update([Observation(0, "stereo", np.array([1.9, 0.1]), np.diag([0.01, 0.02]), (0, 1))])
+    if not all(np.array_equal(a, b) for a, b in zip(belief.landmarks(), before)):
+        _fail("copy()", "changing a copy changed the original")
+    _assert_spd(twin.landmarks()[1], "after predict and update")
+
+    looked = belief.copy()
+    looked.update([Observation(0, "stereo", np.array([2.1, 0.1]), np.diag([0.01, 0.02]), (0, 1))])
+    if not np.linalg.det(looked.landmarks()[1][0]) < np.linalg.det(covs[0]):
+        _fail("update()", "a stereo observation did not shrink its landmark's covariance")
+
+    gains = belief.information_gains([0, 1], rig, 20, np.random.default_rng(7))
+    again = belief.information_gains([0, 1], rig, 20, np.random.default_rng(7))
+    if gains.shape != (2, len(rig.mode_names)):
+        _fail("information_gains()", f"shape {gains.shape}, expected (2, {len(rig.mode_names)})")
+    if not np.all(gains >= -1e-9) or not np.all(np.isfinite(gains)):
+        _fail("information_gains()", f"negative or non-finite gains {gains}")
+    if not np.array_equal(gains, again):
+        _fail("information_gains()", "not deterministic for a seeded generator")
+    single = belief.information_gain(1, rig.mode_names[2], rig, 20, np.random.default_rng(7))
+    if not np.isfinite(single) or single < -1e-9:
+        _fail("information_gain()", f"bad value {single}")
+    if not all(np.array_equal(a, b) for a, b in zip(belief.landmarks(), before)):
+        _fail("information_gains()", "scoring modes changed the belief")
+
+    try:
+        belief.copy().update([Observation(9, "stereo", np.zeros(2), np.eye(2), (0, 1))])
+    except EstimatorError:
+        pass
+    else:
+        _fail("update()", "an observation of an unknown landmark was accepted silently")
+
+
+def check_world(make: Callable[[], World], rig: Rig, steps: int = 5) -> None:
+    """Check that ``make()`` builds a conforming, seeded :class:`World` driven by ``rig``'s modes."""
+    def episode(seed: int) -> list:
+        world = make()
+        if not isinstance(world, World):
+            _fail("protocol", f"{type(world).__name__} does not implement gazefg.world.World")
+        try:
+            world.reset(seed)
+            trace = []
+            for t in range(steps):
+                gaze = rig.gazes[t % len(rig.mode_names)]
+                obs = world.observe(gaze)
+                if not all(isinstance(o, Observation) for o in obs):
+                    _fail("observe()", "returned something that is not an Observation")
+                odometry = world.apply(Control(0.1, 0.05), gaze)
+                if not isinstance(odometry, Control):
+                    _fail("apply()", f"returned {type(odometry).__name__}, expected Control")
+                truth = world.truth()
+                if truth is not None and (not isinstance(truth, Truth) or np.shape(truth.pose) != (3,)):
+                    _fail("truth()", "not a Truth with a (3,) pose")
+                if not isinstance(world.step_info(), dict):
+                    _fail("step_info()", "not a dict")
+                trace.append(([(o.landmark, o.kind, o.value.tolist()) for o in obs], tuple(odometry),
+                              None if truth is None else truth.pose.tolist()))
+            return trace
+        finally:
+            world.close()
+
+    if episode(3) != episode(3):
+        _fail("reset(seed)", "the same seed gave a different episode")

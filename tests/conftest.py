@@ -1,0 +1,29 @@
+"""Shared fixtures: the paper's rig, scenarios and config."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gazefg import Rig
+from gazefg.config import load_config
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "studies" / "paper.toml"
+
+
+@pytest.fixture
+def rig() -> Rig:
+    return Rig.paper()
+
+
+@pytest.fixture(scope="session")
+def paper_config():
+    return load_config(PAPER)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)

@@ -1,0 +1,40 @@
+"""Every registered estimator and world passes the shared conformance checks (gazefg.testing)."""
+
+import numpy as np
+import pytest
+
+from gazefg.estimators import ESTIMATORS, make_estimator
+from gazefg.sim import WORLDS
+from gazefg.testing import check_estimator, check_world
+
+#: small, fast parameters for worlds whose defaults are expensive (none needed for the kinematic one)
+WORLD_TEST_PARAMS: dict[str, dict] = {}
+
+
+@pytest.mark.parametrize("name", ESTIMATORS.names())
+def test_estimator_conforms(name):
+    check_estimator(lambda m, c: make_estimator(name, m, c, control_cov=np.diag([0.01, 0.01])))
+
+
+@pytest.mark.parametrize("name", WORLDS.names())
+def test_world_conforms(name, paper_config, rig):
+    params = WORLD_TEST_PARAMS.get(name, {})
+    check_world(lambda: WORLDS.make(name, paper_config.scenarios[0], rig=rig, control_cov=np.diag([0.01, 0.01]),
+                                    dt=1.0, **params), rig)
+
+
+def test_protocol_signatures_match_implementations():
+    """Implementations keep the protocol's method signatures (Stone Soup's drifted; ours cannot)."""
+    import inspect
+
+    from gazefg.belief import Belief
+    from gazefg.world import World
+
+    for protocol, registry in ((Belief, ESTIMATORS), (World, WORLDS)):
+        for name in registry.names():
+            cls = registry.cls(name)
+            for method in ("predict", "update", "landmarks", "entropy", "information_gain", "information_gains",
+                           "copy") if protocol is Belief else ("reset", "observe", "apply", "truth", "step_info", "close"):
+                want = list(inspect.signature(getattr(protocol, method)).parameters)
+                got = list(inspect.signature(getattr(cls, method)).parameters)
+                assert got == want, f"{name}.{method}{got} differs from {protocol.__name__}.{method}{want}"

@@ -1,0 +1,121 @@
+"""Config errors: each kind gives one clear line naming the file and the key; the CLI exits non-zero
+without a traceback."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gazefg.config import load_config
+from gazefg.errors import ConfigError
+
+from conftest import PAPER, ROOT
+
+
+def write(tmp_path: Path, text: str, scenario: str | None = None) -> Path:
+    scen = tmp_path / "s.toml"
+    scen.write_text(scenario if scenario is not None else (ROOT / "studies/scenarios/prior-off.toml").read_text())
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[study]\nscenarios = ["s.toml"]\n' + text)
+    return cfg
+
+
+def test_the_paper_config_loads_with_paper_values(paper_config):
+    c = paper_config
+    assert [s.name for s in c.scenarios] == ["prior-off", "prior-close"]
+    assert c.study.runs == 10 and c.study.steps == 150 and c.navigation.speed == 0.1
+    assert c.rig.fov_deg == 50 and c.rig.range_m == 2.5 and c.policies["active"]["samples"] == 10
+
+
+@pytest.mark.parametrize(
+    "text,pattern",
+    [
+        ("[rig]\nfov_dg = 40\n", r"c\.toml: rig\.fov_dg: unknown key \(did you mean 'fov_deg'\?\)"),
+        ("[navigaton]\n", r"c\.toml: navigaton: unknown section \(did you mean 'navigation'\?\)"),
+        ("[policies.active]\ngama = 0.5\n", r"c\.toml: policies\.active\.gama: .*did you mean 'gamma'"),
+    ],
+)
+def test_unknown_keys(tmp_path, text, pattern):
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(write(tmp_path, text))
+
+
+@pytest.mark.parametrize(
+    "text,pattern",
+    [
+        ('[rig]\nrange_m = "far"\n', r"rig\.range_m: must be float, got 'far'"),
+        ("[study]\n", r"Cannot declare|not valid TOML"),  # a second [study] table is a TOML error
+        ("[navigation]\nspeed = true\n", r"navigation\.speed: must be float, got True"),
+        ("[policies.active]\nsamples = 2.5\n", r"policies\.active\.samples: must be int"),
+    ],
+)
+def test_wrong_types(tmp_path, text, pattern):
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(write(tmp_path, text))
+
+
+@pytest.mark.parametrize(
+    "text,pattern",
+    [
+        ("[motion]\ncontrol_var = [0.01, -0.01]\n", r"motion\.control_var: variances must be > 0"),
+        ("[rig]\nstereo_var = [0.01]\n", r"rig\.stereo_var: must have 2 entries"),
+        ("[policies.active]\nsamples = 0\n", r"policies\.active\.samples: must be an integer >= 1"),
+        ("[rig]\nfov_deg = 400\n", r"rig\.fov_deg: must be in \(0, 360\]"),
+        ("[navigation]\nomega_max = 0\n", r"navigation\.omega_max: must be > 0"),
+    ],
+)
+def test_out_of_range_values(tmp_path, text, pattern):
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(write(tmp_path, text))
+
+
+def test_non_psd_prior_covariance(tmp_path):
+    scenario = 'name = "x"\n[[landmark]]\ntrue = [1.0, 0.0]\nprior_mean = [1.0, 0.0]\nprior_cov = [[1.0, 2.0], [2.0, 1.0]]\n'
+    with pytest.raises(ConfigError, match=r"s\.toml: landmark\[1\]\.prior_cov: must be symmetric positive definite"):
+        load_config(write(tmp_path, "", scenario))
+
+
+def test_negative_prior_variance(tmp_path):
+    scenario = 'name = "x"\n[[landmark]]\ntrue = [1.0, 0.0]\nprior_mean = [1.0, 0.0]\nprior_var = -0.1\n'
+    with pytest.raises(ConfigError, match=r"landmark\[1\]\.prior_var: must be > 0"):
+        load_config(write(tmp_path, "", scenario))
+
+
+def test_missing_files(tmp_path):
+    with pytest.raises(ConfigError, match=r"nope\.toml: config file not found"):
+        load_config(tmp_path / "nope.toml")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[study]\nscenarios = ["missing.toml"]\n')
+    with pytest.raises(ConfigError, match=r"study\.scenarios\[0\]: scenario file .*missing\.toml' not found"):
+        load_config(cfg)
+
+
+def test_unknown_part_names(tmp_path):
+    with pytest.raises(ConfigError, match=r"study\.policies\[1\]: unknown policy 'fixd' \(did you mean 'fixed'\?\)"):
+        load_config(_with_study(tmp_path, 'policies = ["active", "fixd"]'))
+    with pytest.raises(ConfigError, match=r"study\.initial_mode: unknown mode 'g'"):
+        load_config(_with_study(tmp_path, 'initial_mode = "g"'))
+
+
+def _with_study(tmp_path: Path, line: str) -> Path:
+    cfg = write(tmp_path, "")
+    cfg.write_text(cfg.read_text().replace('[study]\n', f'[study]\n{line}\n'))
+    return cfg
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gazefg.cli", *args], capture_output=True, text=True, cwd=ROOT)
+
+
+def test_cli_reports_one_line_and_exits_non_zero(tmp_path):
+    cfg = write(tmp_path, "[rig]\nfov_dg = 40\n")
+    result = run_cli("study", str(cfg), "--out", str(tmp_path / "out"))
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "rig.fov_dg: unknown key" in lines[0]
+    missing = run_cli("run", str(tmp_path / "absent.toml"), "--out", str(tmp_path / "o"))
+    assert missing.returncode == 2 and missing.stderr.count("\n") == 1 and "config file not found" in missing.stderr
+    unknown = run_cli("run", str(PAPER), "--scenario", "prior-of", "--out", str(tmp_path / "o"))
+    assert unknown.returncode == 2 and "did you mean 'prior-off'" in unknown.stderr

@@ -1,0 +1,87 @@
+"""The paper's per-landmark EKF against the EKF equations written out by hand."""
+
+import numpy as np
+import pytest
+
+from gazefg import Control, Observation, make_estimator
+from gazefg.errors import ConfigError, EstimatorError
+from gazefg.models import transition, transition_jacobians
+
+Q = np.diag([0.01, 0.02])
+MEANS = np.array([[2.0, 0.2], [-1.0, 1.0]])
+COVS = np.array([[[0.25, 0.05], [0.05, 0.2]], np.eye(2) * 0.36])
+
+
+def ekf():
+    return make_estimator("ekf", MEANS, COVS, control_cov=Q)
+
+
+def test_predict_is_the_paper_prediction():
+    b = ekf()
+    b.predict(Control(0.1, 0.3), 1.0)
+    means, covs = b.landmarks()
+    for j in range(2):
+        F_s, F_u = transition_jacobians(MEANS[j], 0.1, 0.3, 1.0)
+        np.testing.assert_allclose(means[j], transition(MEANS[j], 0.1, 0.3, 1.0), atol=1e-12)
+        np.testing.assert_allclose(covs[j], F_s @ COVS[j] @ F_s.T + F_u @ Q @ F_u.T, atol=1e-12)
+
+
+def test_stereo_update_is_the_kalman_update():
+    b = ekf()
+    W = np.diag([0.01, 0.02])
+    z = np.array([2.1, 0.1])
+    b.update([Observation(0, "stereo", z, W, (0, 1))])
+    P = COVS[0]
+    K = P @ np.linalg.inv(P + W)
+    means, covs = b.landmarks()
+    np.testing.assert_allclose(means[0], MEANS[0] + K @ (z - MEANS[0]), atol=1e-12)
+    np.testing.assert_allclose(covs[0], P - K @ (P + W) @ K.T, atol=1e-12)
+    np.testing.assert_array_equal(means[1], MEANS[1])  # independent landmarks stay untouched
+
+
+def test_bearing_innovation_is_wrapped():
+    """A landmark straight behind: believed bearing just under +π, measured just over −π. The update
+    must see a small innovation, not a 2π jump."""
+    b = make_estimator("ekf", np.array([[-2.0, 0.01]]), np.eye(2)[None] * 0.1)
+    measured = -np.pi + 0.01
+    b.update([Observation(0, "bearing", np.array([measured]), np.array([[0.05]]), (0,))])
+    mean = b.landmarks()[0][0]
+    assert np.hypot(*(mean - [-2.0, 0.01])) < 0.1
+    assert mean[1] < 0.01  # moved toward the measured ray (slightly below the −x axis)
+
+
+def test_copy_is_independent_and_empty_update_is_a_no_op():
+    b = ekf()
+    c = b.copy()
+    c.predict(Control(0.2, -0.5), 1.0)
+    c.update([Observation(1, "stereo", np.array([-0.8, 1.1]), np.eye(2) * 0.01, (1, 2))])
+    np.testing.assert_array_equal(b.landmarks()[0], MEANS)
+    before = [x.copy() for x in b.landmarks()]
+    b.update([])
+    np.testing.assert_array_equal(b.landmarks()[1], before[1])
+
+
+def test_stopped_robot_keeps_its_belief():
+    b = ekf()
+    b.predict(Control(0.0, 0.0), 1.0)
+    np.testing.assert_allclose(b.landmarks()[1], COVS)
+
+
+def test_entropy_is_the_sum_over_landmarks():
+    expected = sum(0.5 * np.log((2 * np.pi * np.e) ** 2 * np.linalg.det(c)) for c in COVS)
+    assert ekf().entropy() == pytest.approx(expected)
+
+
+def test_bad_priors_and_observations_are_clear_errors():
+    with pytest.raises(EstimatorError, match="landmark 2 must be symmetric positive definite"):
+        make_estimator("ekf", MEANS, np.array([np.eye(2), -np.eye(2)]))
+    with pytest.raises(EstimatorError, match="non-finite"):
+        make_estimator("ekf", np.array([[np.nan, 0.0]]), np.eye(2)[None])
+    with pytest.raises(EstimatorError, match="non-finite"):
+        Observation(0, "stereo", np.array([np.nan, 1.0]), np.eye(2), (0, 1))
+    with pytest.raises(EstimatorError, match="tracks 2"):
+        ekf().update([Observation(5, "stereo", np.zeros(2), np.eye(2), (0, 1))])
+    with pytest.raises(ConfigError, match="has no parameter 'contrl_cov'.*did you mean 'control_cov'"):
+        make_estimator("ekf", MEANS, COVS, contrl_cov=Q)
+    with pytest.raises(ConfigError, match="unknown estimator 'EKF'.*did you mean 'ekf'"):
+        make_estimator("EKF", MEANS, COVS)

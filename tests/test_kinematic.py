@@ -1,0 +1,80 @@
+"""The kinematic world: true motion statistics, what is observed, visits, and seeded streams."""
+
+import numpy as np
+import pytest
+
+from gazefg import Control
+from gazefg.models import pose_step
+from gazefg.sim import WORLDS
+from gazefg.world import VisitTracker
+
+Q = np.diag([0.01, 0.02])
+
+
+def world(paper_config, rig, **params):
+    return WORLDS.make("kinematic", paper_config.scenarios[0], rig=rig, control_cov=Q, dt=1.0, **params)
+
+
+def test_executed_control_is_drawn_from_N_u_Q(paper_config, rig):
+    """One step from the start, many seeds: the pose spread is the image of Q (5 standard errors)."""
+    w = world(paper_config, rig)
+    u = Control(0.1, 0.2)
+    poses = []
+    for seed in range(3000):
+        w.reset(seed)
+        w.apply(u, rig.gaze("a"))
+        poses.append(w.truth().pose)
+    poses = np.array(poses)
+    # at θ0 = 0 the step is x = v, y = 0, θ = ω: x carries σv², θ carries σω²
+    n = len(poses)
+    assert abs(poses[:, 0].mean() - 0.1) < 5 * np.sqrt(Q[0, 0] / n)
+    assert poses[:, 0].var() == pytest.approx(Q[0, 0], rel=5 * np.sqrt(2 / n))
+    assert poses[:, 2].var() == pytest.approx(Q[1, 1], rel=5 * np.sqrt(2 / n))
+    np.testing.assert_allclose(poses[:, 1], 0.0, atol=1e-12)
+
+
+def test_standing_still_stays_put(paper_config, rig):
+    w = world(paper_config, rig)
+    w.reset(1)
+    w.apply(Control(0.0, 0.0), rig.gaze("a"))
+    np.testing.assert_array_equal(w.truth().pose, paper_config.scenarios[0].start)
+
+
+def test_observations_follow_the_rig(paper_config, rig):
+    w = world(paper_config, rig)
+    w.reset(0)
+    obs = w.observe(rig.gaze("a"))  # landmark 1 at 2 m straight ahead: three stereo pairs
+    assert [(o.landmark, o.kind) for o in obs] == [(0, "stereo")] * 3
+    assert all(np.hypot(*(o.value - [2.0, 0.0])) < 0.6 for o in obs)
+    assert w.observe(rig.gaze("e")) and all(o.kind == "bearing" for o in w.observe(rig.gaze("e")))
+
+
+def test_same_seed_same_motion_whatever_is_observed(paper_config, rig):
+    """Motion and sensing noise are separate streams: common random numbers across policies."""
+    def trajectory(gazes, seed=7):
+        w = world(paper_config, rig)
+        w.reset(seed)
+        out = []
+        for g in gazes:
+            w.observe(rig.gaze(g))
+            w.apply(Control(0.1, 0.05), rig.gaze(g))
+            out.append(w.truth().pose)
+        return np.array(out)
+
+    np.testing.assert_array_equal(trajectory("aaaaaa"), trajectory("fdecba"))
+    assert not np.array_equal(trajectory("aaaaaa"), trajectory("aaaaaa", seed=8))
+
+
+def test_visits_count_passes_between_samples():
+    tracker = VisitTracker(np.array([[1.0, 0.25], [1.0, 0.5]]), radius_m=0.3)
+    tracker.update(np.array([0.0, 0.0, 0.0]))
+    tracker.update(np.array([2.0, 0.0, 0.0]))  # the segment passes 0.25 m from the first landmark
+    np.testing.assert_array_equal(tracker.visited, [True, False])
+
+
+def test_truth_step_from_pose_model(paper_config, rig):
+    w = world(paper_config, rig)
+    w.reset(3)
+    start = w.truth().pose
+    w.apply(Control(0.0, 0.0), rig.gaze("a"))
+    np.testing.assert_array_equal(w.truth().pose, pose_step(start, 0.0, 0.0, 1.0))

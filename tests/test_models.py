@@ -1,0 +1,85 @@
+"""Motion, transition and sensor models against finite differences and first principles."""
+
+import numpy as np
+import pytest
+
+from gazefg import models
+
+
+def central_difference(f, x, eps=1e-6):
+    x = np.asarray(x, dtype=float)
+    cols = []
+    for i in range(len(x)):
+        dx = np.zeros_like(x)
+        dx[i] = eps
+        cols.append((np.asarray(f(x + dx)) - np.asarray(f(x - dx))) / (2 * eps))
+    return np.stack(cols, axis=-1)
+
+
+@pytest.mark.parametrize("v,omega,dt", [(0.1, 0.0, 1.0), (0.1, 0.3, 1.0), (-0.2, -0.7, 0.5), (0.0, 1.2, 2.0)])
+@pytest.mark.parametrize("point", [(2.0, 0.2), (-1.0, 3.0), (0.3, -0.4)])
+def test_transition_jacobians_match_finite_differences(point, v, omega, dt):
+    F_s, F_u = models.transition_jacobians(np.array(point), v, omega, dt)
+    num_s = central_difference(lambda p: models.transition(p, v, omega, dt), point)
+    num_u = central_difference(lambda u: models.transition(np.array(point), u[0], u[1], dt), [v, omega])
+    np.testing.assert_allclose(F_s, num_s, atol=1e-8)
+    np.testing.assert_allclose(F_u, num_u, atol=1e-8)
+
+
+def test_transition_jacobian_vectorised_over_points():
+    pts = np.random.default_rng(0).normal(size=(5, 4, 2))
+    _, F_u = models.transition_jacobians(pts, 0.1, 0.2, 1.0)
+    assert F_u.shape == (5, 4, 2, 2)
+    for idx in np.ndindex(5, 4):
+        np.testing.assert_allclose(F_u[idx], models.transition_jacobians(pts[idx], 0.1, 0.2, 1.0)[1])
+
+
+@pytest.mark.parametrize("point,origin", [((2.0, 0.3), (0.0, 0.0)), ((-1.0, 2.0), (0.1, 0.05)), ((0.5, -3.0), (0.0, -0.15))])
+def test_measurement_jacobians_match_finite_differences(point, origin):
+    num_b = central_difference(lambda p: np.atleast_1d(models.bearing(p, origin)), point)
+    np.testing.assert_allclose(models.bearing_jacobian(np.array(point), origin), num_b, atol=1e-8)
+    num_s = central_difference(models.stereo, point)
+    np.testing.assert_allclose(models.stereo_jacobian(np.array(point)), num_s, atol=1e-8)
+
+
+def test_displacement_sign_convention():
+    # Forward 1 m, then a 90° left turn. The old origin is 1 m behind along the old x axis, which the
+    # turned robot sees on its left, at (0, +1) = −(Δx, Δy): so Δ = (0, −1), SPEC's minus sign.
+    dx, dy, dth = models.displacement(1.0, np.pi / 2, 1.0)
+    np.testing.assert_allclose([dx, dy, dth], [0.0, -1.0, np.pi / 2], atol=1e-12)
+    np.testing.assert_allclose(models.transition(np.zeros(2), 1.0, np.pi / 2, 1.0), [0.0, 1.0], atol=1e-12)
+    # A point 2 m ahead at the start is 1 m ahead then rotated 90° left: it appears on the right (−y).
+    np.testing.assert_allclose(models.transition(np.array([2.0, 0.0]), 1.0, np.pi / 2, 1.0), [0.0, -1.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("v,omega", [(0.1, 0.0), (0.3, 0.5), (0.2, -1.0)])
+def test_transition_agrees_with_the_world_frame_pose_step(v, omega):
+    pose = np.array([1.0, -2.0, 0.7])
+    landmarks = np.array([[3.0, 1.0], [-1.0, 0.5]])
+    before = models.to_robot_frame(landmarks, pose)
+    after = models.to_robot_frame(landmarks, models.pose_step(pose, v, omega, 1.0))
+    np.testing.assert_allclose(models.transition(before, v, omega, 1.0), after, atol=1e-12)
+
+
+def test_frames_round_trip_and_wrap():
+    pose = np.array([0.5, 0.2, -2.5])
+    p = np.array([[1.0, 2.0], [-3.0, 0.1]])
+    np.testing.assert_allclose(models.to_world_frame(models.to_robot_frame(p, pose), pose), p, atol=1e-12)
+    np.testing.assert_allclose(models.wrap_angle(np.array([np.pi + 0.1, -np.pi - 0.1, 0.2])), [-np.pi + 0.1, np.pi - 0.1, 0.2])
+
+
+def test_gaussian_entropy_closed_form():
+    cov = np.array([[0.3, 0.1], [0.1, 0.2]])
+    expected = 0.5 * np.log((2 * np.pi * np.e) ** 2 * np.linalg.det(cov))
+    assert models.gaussian_entropy(cov) == pytest.approx(expected)
+    # Monte Carlo: −E[log p(x)] over draws from the same Gaussian (tolerance: 5 standard errors)
+    from scipy.stats import multivariate_normal
+    x = np.random.default_rng(1).multivariate_normal([0, 0], cov, size=200_000)
+    logp = multivariate_normal([0, 0], cov).logpdf(x)
+    assert -logp.mean() == pytest.approx(expected, abs=5 * logp.std() / np.sqrt(len(x)))
+
+
+def test_stopped_robot_has_no_control_noise():
+    Q = np.diag([0.01, 0.02])
+    assert not models.effective_control_cov(0.0, 0.0, Q).any()
+    np.testing.assert_array_equal(models.effective_control_cov(0.1, 0.0, Q), Q)

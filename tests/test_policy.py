@@ -1,0 +1,88 @@
+"""Policies: the myopic MI planner's choices, deterministic ties, and the baselines."""
+
+import numpy as np
+import pytest
+
+from gazefg import Control, make_estimator
+from gazefg.errors import ConfigError
+from gazefg.policy import make_policy
+
+
+def belief_at(*points, var=0.3):
+    pts = np.array(points, dtype=float)
+    return make_estimator("ekf", pts, np.array([np.eye(2) * var] * len(pts)))
+
+
+def polar(r, deg):
+    return (r * np.cos(np.deg2rad(deg)), r * np.sin(np.deg2rad(deg)))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_uncertain_landmark_on_the_left_gets_a_left_camera(rig, seed):
+    policy = make_policy("active", rig)
+    policy.reset(np.random.default_rng(seed), "a")
+    decision = policy.choose(belief_at(polar(1.5, 50)), Control(0.0, 0.0), 0)
+    assert np.rad2deg(rig.gaze(decision.mode)[0]) == pytest.approx(40)  # the left camera looks left
+    assert decision.scores[rig.mode_index(decision.mode)] == decision.scores.max()
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_uncertain_landmark_on_the_right_gets_a_right_camera(rig, seed):
+    policy = make_policy("active", rig)
+    policy.reset(np.random.default_rng(seed), "a")
+    decision = policy.choose(belief_at(polar(1.5, -50)), Control(0.0, 0.0), 0)
+    assert np.rad2deg(rig.gaze(decision.mode)[2]) == pytest.approx(-40)
+
+
+def test_ties_are_broken_deterministically(rig):
+    """Nothing can be seen: every gain is 0. The first decision pays no switching cost, so all modes
+    tie and the earliest wins; afterwards staying in the current mode is the only free choice."""
+    policy = make_policy("active", rig)
+    policy.reset(np.random.default_rng(0), "a")
+    behind = belief_at((-3.0, 0.0), var=0.01)
+    first = policy.choose(behind, Control(0.0, 0.0), 0)
+    assert first.mode == "a" and np.all(first.scores == 0)
+    policy.previous = "e"
+    assert policy.choose(behind, Control(0.0, 0.0), 0).mode == "e"
+
+
+def test_scoring_leaves_the_live_belief_alone(rig):
+    policy = make_policy("active", rig)
+    policy.reset(np.random.default_rng(0), "a")
+    b = belief_at((2.0, 0.2), (3.0, 1.5))
+    before = [x.copy() for x in b.landmarks()]
+    policy.choose(b, Control(0.1, 0.2), 0)
+    for x, y in zip(before, b.landmarks()):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_next_landmark_term_and_last_landmark(rig):
+    policy = make_policy("active", rig, samples=50)
+    policy.reset(np.random.default_rng(0), "a")
+    b = belief_at((2.0, 0.0), polar(1.5, 45))
+    d = policy.choose(b, Control(0.0, 0.0), 0)
+    assert d.gain_next.max() > 0
+    d_last = policy.choose(b, Control(0.0, 0.0), 1)  # the last landmark has no next one
+    np.testing.assert_array_equal(d_last.gain_next, 0.0)
+
+
+def test_fixed_and_random_policies(rig):
+    fixed = make_policy("fixed", rig, mode="c")
+    fixed.reset(np.random.default_rng(0), "a")
+    assert {fixed.choose(None, Control(0.1, 0.0), 0).mode for _ in range(5)} == {"c"}
+    rand = make_policy("random", rig)
+    rand.reset(np.random.default_rng(1), "a")
+    picks = [rand.choose(None, Control(0.1, 0.0), 0).mode for _ in range(300)]
+    rand.reset(np.random.default_rng(1), "a")
+    assert picks == [rand.choose(None, Control(0.1, 0.0), 0).mode for _ in range(300)]
+    counts = np.array([picks.count(m) for m in rig.mode_names])
+    assert counts.min() > 25  # uniform: 50 expected each
+
+
+def test_bad_policy_parameters(rig):
+    with pytest.raises(ConfigError, match="samples: must be an integer >= 1"):
+        make_policy("active", rig, samples=0)
+    with pytest.raises(ConfigError, match="unknown mode 'z'"):
+        make_policy("fixed", rig, mode="z")
+    with pytest.raises(ConfigError, match="unknown policy 'activ'.*did you mean 'active'"):
+        make_policy("activ", rig)

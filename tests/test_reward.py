@@ -1,0 +1,107 @@
+"""The MI reward: Gaussian helpers, the vectorised hypothetical update against filterpy, the closed
+form of the linear-Gaussian case, and the total reward."""
+
+import numpy as np
+import pytest
+from filterpy.kalman import KalmanFilter
+from scipy.stats import multivariate_normal
+
+from gazefg import Rig
+from gazefg.reward import RewardWeights, landmark_information_gains, landmark_kl_samples, total_reward
+from gazefg.reward import gaussian
+from gazefg.rig import Camera
+from gazefg.testing import reference_kl_samples
+
+SPD = np.array([[[0.5, 0.1], [0.1, 0.3]], [[0.04, -0.01], [-0.01, 0.09]], [[2.0, 0.0], [0.0, 0.2]]])
+
+
+def test_two_by_two_closed_forms_match_numpy():
+    np.testing.assert_allclose(gaussian.inv(SPD), np.linalg.inv(SPD))
+    np.testing.assert_allclose(gaussian.logdet(SPD), np.linalg.slogdet(SPD)[1])
+    np.testing.assert_allclose(gaussian.cholesky(SPD), np.linalg.cholesky(SPD))
+    big = np.eye(3) * 2.0
+    np.testing.assert_allclose(gaussian.inv(big), np.eye(3) / 2)
+    assert np.isnan(gaussian.logdet(np.array([[1.0, 2.0], [2.0, 1.0]])))
+
+
+def test_linear_update_matches_filterpy_kalman_filter():
+    kf = KalmanFilter(dim_x=2, dim_z=1)
+    kf.x, kf.P = np.array([1.0, 2.0]), SPD[0].copy()
+    H, R = np.array([[0.3, -0.7]]), np.array([[0.05]])
+    kf.update(np.array([0.4]), R=R, H=H)
+    K, post = gaussian.linear_update(SPD[0], H, R)
+    np.testing.assert_allclose(post, kf.P, atol=1e-12)
+    np.testing.assert_allclose(np.array([1.0, 2.0]) + K @ (np.array([0.4]) - H @ [1.0, 2.0]), kf.x, atol=1e-12)
+
+
+def test_kl_divergence_against_monte_carlo():
+    mq, cq, mp, cp = np.array([0.2, -0.1]), SPD[1], np.array([0.0, 0.3]), SPD[0]
+    x = np.random.default_rng(2).multivariate_normal(mq, cq, size=400_000)
+    log_ratio = multivariate_normal(mq, cq).logpdf(x) - multivariate_normal(mp, cp).logpdf(x)
+    se = log_ratio.std() / np.sqrt(len(x))
+    assert gaussian.kl_divergence(mq, cq, mp, cp) == pytest.approx(log_ratio.mean(), abs=5 * se)
+    assert gaussian.kl_divergence(mp, cp, mp, cp) == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("offsets", [None, [(0.05, 0.15), (0.05, 0.0), (0.05, -0.15)]])
+def test_vectorised_hypothetical_updates_equal_filterpy_updates(offsets):
+    """Every draw's KL, all modes: the batch (information form) equals a filterpy EKF per draw."""
+    rig = Rig.paper()
+    if offsets:
+        rig = Rig(tuple(Camera(c.name, c.fov_rad, c.range_m, o) for c, o in zip(rig.cameras, offsets)), rig.modes)
+    means = np.array([[2.0, 0.2], [1.0, 1.5], [-0.2, 0.9]])  # the last one behind-left: bearings wrap
+    covs = SPD
+    fast = landmark_kl_samples(means, covs, rig, 40, np.random.default_rng(11))
+    slow = reference_kl_samples(means, covs, rig, 40, np.random.default_rng(11))
+    assert (fast > 0).mean() > 0.3  # the comparison covers stereo and bearing draws, not just zeros
+    np.testing.assert_allclose(fast, slow, rtol=1e-9, atol=1e-12)
+
+
+def stereo_only_rig(n_cameras: int) -> Rig:
+    cams = tuple(Camera(f"c{i}", 2 * np.pi, 1e6) for i in range(n_cameras))  # sees everything, always
+    return Rig(cams, {"all": (0.0,) * n_cameras})
+
+
+@pytest.mark.parametrize("n_cameras", [2, 3])
+def test_certain_stereo_gain_converges_to_the_closed_form(n_cameras):
+    """Linear-Gaussian anchor: E[KL] = ½·ln(det Σ⁺ / det Σ_post) exactly; tolerance 4 standard errors."""
+    rig = stereo_only_rig(n_cameras)
+    mean, cov = np.array([[1.0, 0.5]]), SPD[:1]
+    kl = landmark_kl_samples(mean, cov, rig, 200_000, np.random.default_rng(5))[0, :, 0]
+    pairs = n_cameras * (n_cameras - 1) // 2
+    post = np.linalg.inv(np.linalg.inv(cov[0]) + pairs * np.linalg.inv(rig.stereo_cov))
+    closed = 0.5 * np.log(np.linalg.det(cov[0]) / np.linalg.det(post))
+    se = kl.std(ddof=1) / np.sqrt(len(kl))
+    assert abs(kl.mean() - closed) < 4 * se
+    assert se < 0.01 * closed  # the check is tight, not vacuous
+
+
+def test_landmark_out_of_every_cone_has_zero_gain(rig, rng):
+    behind = landmark_information_gains(np.array([[-3.0, 0.0]]), np.eye(2)[None] * 0.01, rig, 200, rng)
+    far = landmark_information_gains(np.array([[8.0, 0.0]]), np.eye(2)[None] * 0.01, rig, 200, rng)
+    np.testing.assert_array_equal(behind, 0.0)
+    np.testing.assert_array_equal(far, 0.0)
+
+
+def test_bearing_gain_is_smaller_than_stereo_gain():
+    mono = Rig((Camera("c", 2 * np.pi, 1e6),), {"only": (0.0,)})
+    stereo = stereo_only_rig(2)
+    mean, cov = np.array([[1.5, 0.3]]), SPD[:1]
+    g_mono = landmark_information_gains(mean, cov, mono, 20_000, np.random.default_rng(1))[0, 0]
+    g_stereo = landmark_information_gains(mean, cov, stereo, 20_000, np.random.default_rng(1))[0, 0]
+    assert 0 < g_mono < g_stereo
+
+
+def test_single_mode_gain_is_the_column_of_all_modes(rig):
+    from gazefg import make_estimator
+
+    belief = make_estimator("ekf", np.array([[2.0, 0.2], [3.3, 1.6]]), SPD[:2])
+    all_modes = belief.information_gains([1], rig, 30, np.random.default_rng(4))
+    one = belief.information_gain(1, "d", rig, 30, np.random.default_rng(4))
+    assert one == all_modes[0, rig.mode_index("d")]
+
+
+def test_total_reward_in_one_place():
+    w = RewardWeights(gamma=0.7, xi=0.3, zeta=0.01)
+    r = total_reward(np.array([1.0, 2.0]), np.array([0.5, 0.0]), np.array([False, True]), w)
+    np.testing.assert_allclose(r, [0.7 + 0.15, 1.4 - 0.01])

@@ -1,0 +1,79 @@
+"""The rig: the paper's modes, cones of observation, and the observation rule."""
+
+import numpy as np
+import pytest
+
+from gazefg import Rig
+from gazefg.errors import ConfigError
+from gazefg.models import wrap_angle
+from gazefg.rig import Camera
+
+
+def cones_reference(rig: Rig, point: np.ndarray, gaze: np.ndarray) -> np.ndarray:
+    """SPEC.md's cone test, literally: |wrap(atan2(l − o) − gaze)| ≤ α/2 and ‖l − o‖ ≤ r_max."""
+    out = []
+    for cam, g in zip(rig.cameras, gaze):
+        d = point - np.array(cam.offset_m)
+        out.append(abs(wrap_angle(np.arctan2(d[1], d[0]) - g)) <= cam.fov_rad / 2 and np.hypot(*d) <= cam.range_m)
+    return np.array(out)
+
+
+def test_paper_rig_modes(rig):
+    assert rig.mode_names == ("a", "b", "c", "d", "e", "f")
+    np.testing.assert_allclose(np.rad2deg(rig.gaze("d")), [40, 40, 0])
+    np.testing.assert_allclose(np.rad2deg(rig.gaze("e")), [0, -40, -40])
+    assert all(c.fov_rad == pytest.approx(np.deg2rad(50)) and c.range_m == 2.5 for c in rig.cameras)
+
+
+def test_unknown_mode_suggests_a_name(rig):
+    with pytest.raises(ConfigError, match="unknown mode 'A'.*did you mean 'a'"):
+        rig.gaze("A")
+
+
+@pytest.mark.parametrize("offsets", [[(0, 0)] * 3, [(0.05, 0.15), (0.05, 0.0), (0.05, -0.15)]])
+def test_vectorised_cones_equal_the_literal_rule(offsets):
+    cams = tuple(Camera(n, np.deg2rad(50), 2.5, o) for n, o in zip(("l", "m", "r"), offsets))
+    rig = Rig(cams, Rig.paper().modes)
+    pts = np.random.default_rng(3).uniform(-3, 3, size=(400, 2))
+    per_mode = rig.visible_per_mode(pts[:, None, :])  # (400, M, C)
+    for m, gaze in enumerate(rig.gazes):
+        single = rig.visible(pts, gaze)
+        np.testing.assert_array_equal(single, per_mode[:, m])
+        for p, got in zip(pts, single):
+            np.testing.assert_array_equal(got, cones_reference(rig, p, gaze))
+
+
+def test_cone_boundaries(rig):
+    a = rig.gaze("a")
+    inside = 2.0 * np.array([np.cos(np.deg2rad(24.9)), np.sin(np.deg2rad(24.9))])
+    outside = 2.0 * np.array([np.cos(np.deg2rad(25.1)), np.sin(np.deg2rad(25.1))])
+    assert rig.visible(inside, a).all() and not rig.visible(outside, a).any()
+    assert not rig.visible(np.array([2.51, 0.0]), a).any()
+    left_only = 2.0 * np.array([np.cos(np.deg2rad(50)), np.sin(np.deg2rad(50))])
+    np.testing.assert_array_equal(rig.visible(left_only, rig.gaze("f")), [True, False, False])
+
+
+def test_observation_rule():
+    assert Rig.observation_plan(np.array([True, True, True])) == [("stereo", (0, 1)), ("stereo", (0, 2)), ("stereo", (1, 2))]
+    assert Rig.observation_plan(np.array([False, True, True])) == [("stereo", (1, 2))]
+    assert Rig.observation_plan(np.array([False, False, True])) == [("bearing", (2,))]
+    assert Rig.observation_plan(np.array([False, False, False])) == []
+    np.testing.assert_array_equal(Rig.stereo_pairs(np.array([0, 1, 2, 3])), [0, 0, 1, 3])
+
+
+def test_observe_noise_statistics(rig):
+    """Stereo noise has covariance W; bearing noise variance σβ² (Monte Carlo, 5 standard errors)."""
+    rng = np.random.default_rng(0)
+    point = np.array([[1.5, 0.0]])
+    stereo = np.array([o.value for _ in range(4000) for o in rig.observe(point, rig.gaze("a"), rng)])
+    assert len(stereo) == 12000  # three pairs each time
+    err = stereo - point
+    n = len(err)
+    assert np.all(np.abs(err.mean(axis=0)) < 5 * np.sqrt(np.diag(rig.stereo_cov) / n))
+    np.testing.assert_allclose(np.var(err, axis=0), np.diag(rig.stereo_cov), rtol=5 * np.sqrt(2 / n))
+    left = np.array([[1.0, 1.2]])  # 50°: the left camera alone in mode f
+    obs = [rig.observe(left, rig.gaze("f"), rng) for _ in range(4000)]
+    assert all(len(o) == 1 and o[0].kind == "bearing" and o[0].cameras == (0,) for o in obs)
+    b = np.array([o[0].value[0] for o in obs]) - np.arctan2(1.2, 1.0)
+    assert abs(b.mean()) < 5 * np.sqrt(rig.bearing_var / len(b))
+    assert np.var(b) == pytest.approx(rig.bearing_var, rel=5 * np.sqrt(2 / len(b)))

@@ -1,0 +1,140 @@
+"""The study runner: outputs, determinism across executors, resume, interruption, re-plotting."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gazefg.errors import StudyError
+from gazefg.files import read_csv
+from gazefg.report import group_table, load_results
+from gazefg.study import RunSpec, plan_runs, run_one, run_seed, run_study
+
+from conftest import PAPER, ROOT
+
+
+def small(paper_config, tmp_path, **kw):
+    return run_study(paper_config, tmp_path, runs=2, executor="inline", progress=False, **kw)
+
+
+def test_plan_and_seeds(paper_config):
+    plan = plan_runs(paper_config, runs=3, seed=5)
+    assert len(plan) == 2 * 2 * 1 * 3
+    assert plan[0] == RunSpec("prior-off", "active", "ekf", 0, run_seed(5, 0))
+    # common random numbers: run r has one seed whatever the policy, scenario or estimator
+    assert {s.seed for s in plan if s.run == 1} == {run_seed(5, 1)}
+    assert len({run_seed(5, r) for r in range(100)}) == 100
+
+
+def test_outputs_have_the_documented_columns(paper_config, tmp_path):
+    rows = small(paper_config, tmp_path)
+    assert len(rows) == 8
+    summary = read_csv(tmp_path / "summary.csv")
+    assert list(summary[0])[:7] == ["scenario", "policy", "estimator", "run", "seed", "visited", "visited_all"]
+    assert {"first_seen_1", "first_seen_4", "final_entropy"} <= set(summary[0])
+    assert summary[0]["visited_all"] in ("true", "false")
+    steps = read_csv(tmp_path / "steps.csv")
+    assert len(steps) == 8 * 150
+    for col in ("t", "true_x", "odom_theta_rad", "entropy", "mode", "observed_mode", "score_f", "gain_current",
+                "l4_sxy", "l1_true_x", "current", "t_estimate_ms", "t_decide_ms"):
+        assert col in steps[0]
+    fixed = [r for r in steps if r["policy"] == "fixed"]
+    assert {r["mode"] for r in fixed} == {"a"} and fixed[0]["score_a"] == ""
+
+
+def test_a_run_is_reproducible_and_matches_its_summary(paper_config):
+    spec = plan_runs(paper_config, runs=1)[0]
+    a, b = run_one(paper_config, spec), run_one(paper_config, spec)
+    assert a.summary == b.summary
+    strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("t_")} for r in rows]  # noqa: E731
+    assert strip(a.steps) == strip(b.steps)
+    visited = [int(a.steps[-1][f"visited_{j}"] == "true") for j in range(1, 5)]
+    assert a.summary["visited"] == sum(visited)
+    seen = [r["seen"] for r in a.steps]
+    first = next(i for i, s in enumerate(seen) if "1" in s.split(";"))
+    assert a.summary["first_seen_1"] == first
+
+
+def test_process_pool_gives_the_same_results_as_in_process(paper_config, tmp_path):
+    inline = small(paper_config, tmp_path / "a")
+    pooled = run_study(paper_config, tmp_path / "b", runs=2, executor="process", jobs=2, progress=False)
+    assert inline == pooled
+
+
+def test_resume_skips_finished_runs_and_refuses_to_clobber(paper_config, tmp_path):
+    small(paper_config, tmp_path)
+    with pytest.raises(StudyError, match="already holds a study.*--resume"):
+        small(paper_config, tmp_path)
+    victim = tmp_path / "runs" / "prior-close__fixed__ekf__001.json"
+    kept = (tmp_path / "runs" / "prior-off__active__ekf__000.json").stat().st_mtime_ns
+    before = read_csv(tmp_path / "summary.csv")
+    victim.unlink()
+    assert len(read_csv(tmp_path / "summary.csv")) == 8  # the combined table is rebuilt only when asked
+    rows = small(paper_config, tmp_path, resume=True)
+    assert (tmp_path / "runs" / "prior-off__active__ekf__000.json").stat().st_mtime_ns == kept
+    assert victim.exists() and len(rows) == 8 and read_csv(tmp_path / "summary.csv") == before
+    with pytest.raises(StudyError, match="another config, seed or run count"):
+        run_study(paper_config, tmp_path, runs=3, executor="inline", progress=False, resume=True)
+
+
+def test_an_interrupted_study_keeps_its_finished_runs(paper_config, tmp_path, monkeypatch):
+    import gazefg.study as study
+
+    calls = {"n": 0}
+    real = study.run_one
+
+    def interrupt_third(config, spec, on_step=None):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real(config, spec, on_step)
+
+    monkeypatch.setattr(study, "run_one", interrupt_third)
+    with pytest.raises(KeyboardInterrupt):
+        small(paper_config, tmp_path)
+    assert len(read_csv(tmp_path / "summary.csv")) == 2
+    monkeypatch.setattr(study, "run_one", real)
+    assert len(small(paper_config, tmp_path, resume=True)) == 8
+
+
+def test_cli_study_then_plot(tmp_path):
+    out = tmp_path / "out"
+    done = subprocess.run([sys.executable, "-m", "gazefg.cli", "study", str(PAPER), "--out", str(out), "--runs", "2",
+                           "--jobs", "2", "--no-progress"], capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert "prior-off" in done.stdout and "all visited" in done.stdout
+    figures = {p.name for p in (out / "figures").iterdir()}
+    for name in ("trajectories_prior-off.png", "trajectories_prior-off.pdf", "entropy_prior-close.png",
+                 "modes_prior-off_active_ekf.png"):
+        assert name in figures
+    for p in (out / "figures").glob("*.png"):
+        p.unlink()
+    again = subprocess.run([sys.executable, "-m", "gazefg.cli", "plot", str(out)], capture_output=True, text=True,
+                           cwd=ROOT)
+    assert again.returncode == 0 and len(list((out / "figures").glob("*.png"))) == 6
+    table = (out / "tables" / "summary.md").read_text()
+    assert table.count("\n") == 2 + 4 and "prior-close" in table
+
+
+def test_cli_run_one_episode(tmp_path):
+    out = tmp_path / "run1"
+    done = subprocess.run([sys.executable, "-m", "gazefg.cli", "run", str(PAPER), "--scenario", "prior-off",
+                           "--policy", "random", "--seed", "3", "--steps", "30", "--out", str(out)],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    rows = read_csv(out / "summary.csv")
+    assert len(rows) == 1 and rows[0]["policy"] == "random" and rows[0]["seed"] == "3" and rows[0]["steps"] == "30"
+    meta = json.loads((out / "study.json").read_text())
+    assert meta["plan"][0]["seed"] == 3
+
+
+def test_group_table_counts(paper_config, tmp_path):
+    small(paper_config, tmp_path)
+    rows = group_table(load_results(tmp_path))
+    assert [(r["scenario"], r["policy"]) for r in rows] == [
+        ("prior-off", "active"), ("prior-off", "fixed"), ("prior-close", "active"), ("prior-close", "fixed")]
+    summary = read_csv(tmp_path / "summary.csv")
+    expected = np.mean([int(r["visited"]) for r in summary if r["scenario"] == "prior-off" and r["policy"] == "fixed"])
+    assert rows[1]["visited_mean"] == pytest.approx(expected)
