@@ -141,8 +141,8 @@ class Rig:
         return self._inside(np.asarray(points, dtype=float), self._cos_gaze, self._sin_gaze)
 
     def _inside(self, points: np.ndarray, cos_gaze: np.ndarray, sin_gaze: np.ndarray) -> np.ndarray:
-        d = points[..., None, :] - self._offsets  # (..., C, 2)
-        dx, dy = d[..., 0], d[..., 1]
+        dx = points[..., 0, None] - self._offsets[:, 0]  # (..., C)
+        dy = points[..., 1, None] - self._offsets[:, 1]
         r = np.sqrt(dx * dx + dy * dy)
         return (dx * cos_gaze + dy * sin_gaze >= r * self._cos_half) & (r <= self._range)
 

@@ -9,7 +9,6 @@ vectorised reward is tested against and benchmarked against.
 from __future__ import annotations
 
 from collections.abc import Callable
-from itertools import combinations
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -37,14 +36,16 @@ def reference_kl_samples(means: np.ndarray, covs: np.ndarray, rig: Rig, samples:
 
     Draws the same random numbers, in the same order, as
     :func:`gazefg.reward.mi.landmark_kl_samples`, so the two must agree to rounding. Shape (L, K, M).
+    A draw seen by n camera pairs is updated with the average of its n stereo looks and noise W/n:
+    exactly the information of n separate looks (``tests/test_reward.py`` checks that identity).
     """
     means = np.asarray(means, dtype=float)
     covs = np.asarray(covs, dtype=float)
     L, M, C = len(means), len(rig.mode_names), len(rig.cameras)
+    pair_counts = sorted({k * (k - 1) // 2 for k in range(2, C + 1)})
     normal = rng.standard_normal((L, samples * M, 2))
     bearing_noise = rng.standard_normal((L, samples, M, 1))
-    stereo_noise = rng.standard_normal((L, samples, M, max(C * (C - 1) // 2, 1), 2))
-    chol_w = np.linalg.cholesky(rig.stereo_cov)
+    stereo_noise = rng.standard_normal((L, samples, M, len(pair_counts), 2))
     out = np.zeros((L, samples, M))
     for l in range(L):
         chol = np.linalg.cholesky(covs[l])
@@ -56,15 +57,17 @@ def reference_kl_samples(means: np.ndarray, covs: np.ndarray, rig: Rig, samples:
                     continue
                 kf = ExtendedKalmanFilter(dim_x=2, dim_z=2)
                 kf.x, kf.P = means[l].copy(), covs[l].copy()
-                for i, (kind, cams) in enumerate(plan):
-                    if kind == "stereo":
-                        z = x + chol_w @ stereo_noise[l, k, m, i]
-                        kf.update(z, lambda s: np.eye(2), lambda s: s, R=rig.stereo_cov)
-                    else:
-                        o = rig.camera_offsets[cams[0]]
-                        z = np.array([bearing(x, o) + np.sqrt(rig.bearing_var) * bearing_noise[l, k, m, 0]])
-                        kf.update(z, lambda s: bearing_jacobian(s, o), lambda s: np.atleast_1d(bearing(s, o)),
-                                  R=np.array([[rig.bearing_var]]), residual=lambda a, b: wrap_angle(a - b))
+                kind, cams = plan[0]
+                if kind == "stereo":
+                    n = len(plan)
+                    R = rig.stereo_cov / n
+                    z = x + np.linalg.cholesky(R) @ stereo_noise[l, k, m, pair_counts.index(n)]
+                    kf.update(z, lambda s: np.eye(2), lambda s: s, R=R)
+                else:
+                    o = rig.camera_offsets[cams[0]]
+                    z = np.array([bearing(x, o) + np.sqrt(rig.bearing_var) * bearing_noise[l, k, m, 0]])
+                    kf.update(z, lambda s: bearing_jacobian(s, o), lambda s: np.atleast_1d(bearing(s, o)),
+                              R=np.array([[rig.bearing_var]]), residual=lambda a, b: wrap_angle(a - b))
                 out[l, k, m] = _kl(kf.x, kf.P, means[l], covs[l])
     return out
 

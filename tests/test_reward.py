@@ -57,6 +57,24 @@ def test_vectorised_hypothetical_updates_equal_filterpy_updates(offsets):
     np.testing.assert_allclose(fast, slow, rtol=1e-9, atol=1e-12)
 
 
+def test_n_stereo_looks_equal_one_look_at_their_average_with_noise_over_n():
+    """The identity the reward relies on, checked with filterpy: three sequential updates with z_i and
+    W equal one update with mean(z_i) and W/3."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    W = np.diag([0.01, 0.02])
+    z = np.array([[2.05, 0.1], [1.9, 0.32], [2.2, 0.18]])
+    seq = ExtendedKalmanFilter(2, 2)
+    seq.x, seq.P = np.array([2.0, 0.2]), SPD[0].copy()
+    for zi in z:
+        seq.update(zi, lambda s: np.eye(2), lambda s: s, R=W)
+    one = ExtendedKalmanFilter(2, 2)
+    one.x, one.P = np.array([2.0, 0.2]), SPD[0].copy()
+    one.update(z.mean(axis=0), lambda s: np.eye(2), lambda s: s, R=W / 3)
+    np.testing.assert_allclose(one.x, seq.x, atol=1e-12)
+    np.testing.assert_allclose(one.P, seq.P, atol=1e-12)
+
+
 def stereo_only_rig(n_cameras: int) -> Rig:
     cams = tuple(Camera(f"c{i}", 2 * np.pi, 1e6) for i in range(n_cameras))  # sees everything, always
     return Rig(cams, {"all": (0.0,) * n_cameras})

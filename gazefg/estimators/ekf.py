@@ -21,14 +21,14 @@ _EYE2 = np.eye(2)
 
 
 class _LandmarkFilter(ExtendedKalmanFilter):
-    """filterpy's EKF with SPEC.md's landmark transition as its state prediction.
+    """filterpy's EKF with SPEC.md's nonlinear landmark transition as its state prediction.
 
-    ``predict(u)`` takes ``u = (v, ω, dt)``; ``F`` and ``Q`` must be set for that step beforehand.
+    ``predict(u)`` takes ``u`` = the transitioned mean ``f(x, û)``, computed for all landmarks at once
+    by :meth:`EkfBelief.predict`; ``F`` and ``Q`` must be set for that step beforehand.
     """
 
     def predict_x(self, u=0) -> None:
-        v, omega, dt = u
-        self.x = transition(self.x, v, omega, dt)
+        self.x = u
 
 
 def _angle_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -62,9 +62,9 @@ class EkfBelief(BeliefBase):
         means = np.array([kf.x for kf in self.filters])
         F_s, F_u = transition_jacobians(means, v, omega, dt)
         Q = F_u @ effective_control_cov(v, omega, self.control_cov) @ np.swapaxes(F_u, -1, -2)
-        for kf, Q_j in zip(self.filters, Q):
+        for kf, Q_j, x_next in zip(self.filters, Q, transition(means, v, omega, dt)):
             kf.F, kf.Q = F_s, Q_j
-            kf.predict(u=(v, omega, dt))
+            kf.predict(u=x_next)
 
     def update(self, observations: Sequence[Observation]) -> None:
         for obs in observations:
@@ -100,17 +100,15 @@ class EkfBelief(BeliefBase):
     def information_gains(
         self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
     ) -> np.ndarray:
-        idx = list(landmarks)
-        means, covs = self.landmarks()
-        return landmark_information_gains(means[idx], covs[idx], rig, samples, rng)
+        chosen = [self.filters[j] for j in landmarks]
+        means = np.array([kf.x for kf in chosen])
+        covs = np.array([kf.P for kf in chosen])
+        return landmark_information_gains(means, covs, rig, samples, rng)
 
     def copy(self) -> EkfBelief:
-        # filterpy rebinds x and P on every predict/update (never writes into them), so a shallow
-        # copy of each filter with its own x and P is independent and ~10x cheaper than deepcopy.
+        # filterpy rebinds x, P and its bookkeeping arrays on every predict/update and never writes
+        # into them (nor does this class), so shallow copies of the filters are independent and ~10x
+        # cheaper than deepcopy; tests/test_ekf.py checks the independence.
         new = _copy.copy(self)
-        new.filters = []
-        for kf in self.filters:
-            twin = _copy.copy(kf)
-            twin.x, twin.P = kf.x.copy(), kf.P.copy()
-            new.filters.append(twin)
+        new.filters = [_copy.copy(kf) for kf in self.filters]
         return new

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..models import wrap_angle
 from ..rig import Rig
-from .gaussian import cholesky, inv, kl_of_shift, kl_shift_terms
+from .gaussian import cholesky, inv, kl_shift_terms
 
 __all__ = ["HypotheticalObservations", "hypothetical_observations", "draw_positions", "landmark_kl_samples",
            "landmark_information_gains"]
@@ -59,11 +59,12 @@ class _RigConstants:
     """What the reward needs of a rig on every call, computed once per rig."""
 
     origins: np.ndarray  # (U, 2): the distinct camera positions bearings are measured from
-    column_by_camera: np.ndarray  # (C,): observation column of a draw seen by that camera alone
-    column_by_count: np.ndarray  # (C + 1,): observation column of a draw seen by n ≥ 2 cameras
+    powers: np.ndarray  # (C,): 2**c, to turn "which cameras see it" into one integer code
+    column_by_code: np.ndarray  # (2**C,): observation column of each code (0: nothing)
     pair_counts: tuple[int, ...]
-    pair_slots: list[int]  # index into the running sum of stereo looks: n pairs → n − 1
-    stereo_chol_t: np.ndarray  # chol(W)ᵀ
+    counts: np.ndarray  # (S,): the pair counts as floats, and their square roots
+    root_counts: np.ndarray
+    stereo_w_inv_chol: np.ndarray  # W⁻¹·chol(W)
     stereo_w_inv: np.ndarray
     stereo_info: np.ndarray  # (S, 2, 2): n·W⁻¹ for each pair count n
 
@@ -73,18 +74,22 @@ def _constants(rig: Rig) -> _RigConstants:
     n_cam = len(rig.cameras)
     # Cameras at the same place measure the same bearing: score that observation set once.
     origins, camera_origin = np.unique(rig.camera_offsets, axis=0, return_inverse=True)
+    camera_origin = np.asarray(camera_origin, dtype=np.intp).reshape(-1)
     pair_counts = tuple(sorted({k * (k - 1) // 2 for k in range(2, n_cam + 1)}))
-    by_count = np.zeros(n_cam + 1, dtype=np.intp)
-    for n in range(2, n_cam + 1):
-        by_count[n] = 1 + len(origins) + pair_counts.index(n * (n - 1) // 2)
+    by_code = np.zeros(2**n_cam, dtype=np.intp)
+    for code in range(1, 2**n_cam):
+        seen = [c for c in range(n_cam) if code >> c & 1]
+        n = len(seen)
+        by_code[code] = 1 + camera_origin[seen[0]] if n == 1 else 1 + len(origins) + pair_counts.index(n * (n - 1) // 2)
     w_inv = np.linalg.inv(rig.stereo_cov)
     return _RigConstants(
         origins,
-        1 + np.asarray(camera_origin, dtype=np.intp).reshape(-1),
-        by_count,
+        2 ** np.arange(n_cam),
+        by_code,
         pair_counts,
-        [n - 1 for n in pair_counts],
-        np.linalg.cholesky(rig.stereo_cov).T,
+        np.array(pair_counts, dtype=float),
+        np.sqrt(np.array(pair_counts, dtype=float)),
+        w_inv @ np.linalg.cholesky(rig.stereo_cov),
         w_inv,
         np.multiply.outer(np.array(pair_counts, dtype=float), w_inv),
     )
@@ -94,8 +99,11 @@ def draw_positions(means: np.ndarray, covs: np.ndarray, n_modes: int, samples: i
                    rng: np.random.Generator) -> np.ndarray:
     """K independent draws per landmark and mode from N(μ, Σ): shape (L, K, M, 2)."""
     L = len(means)
-    normal = rng.standard_normal((L, samples * n_modes, 2)) @ np.swapaxes(cholesky(covs), -1, -2)
-    return (means[:, None, :] + normal).reshape(L, samples, n_modes, 2)
+    n = rng.standard_normal((L, samples * n_modes, 2))
+    chol = cholesky(covs)[:, None]  # (L, 1, 2, 2); components keep numpy off its slow tiny-matmul path
+    x = means[:, None, 0] + chol[..., 0, 0] * n[..., 0]
+    y = means[:, None, 1] + chol[..., 1, 0] * n[..., 0] + chol[..., 1, 1] * n[..., 1]
+    return np.stack((x, y), axis=-1).reshape(L, samples, n_modes, 2)
 
 
 def hypothetical_observations(
@@ -114,43 +122,44 @@ def hypothetical_observations(
     const = _constants(rig)
 
     # Which cameras contain each draw in its mode, and so which observation set it yields.
-    seen = rig.visible_per_mode(draws)  # (L, K, M, C)
-    n_seen = seen.sum(axis=-1)
-    column = np.where(n_seen == 1, const.column_by_camera[np.argmax(seen, axis=-1)], const.column_by_count[n_seen])
+    column = const.column_by_code[rig.visible_per_mode(draws) @ const.powers]  # (L, K, M)
 
-    # Bearings from each distinct origin: H (1, 2) at the mean (models.bearing_jacobian), the
-    # innovation wrapped.
-    d_mean = means[:, None, :] - const.origins  # (L, U, 2)
-    H = np.stack((-d_mean[..., 1], d_mean[..., 0]), axis=-1) / np.maximum(
-        np.sum(d_mean * d_mean, axis=-1, keepdims=True), 1e-12)  # (L, U, 2)
+    # Bearings from each distinct origin: H = [−dy, dx]/‖d‖² at the mean (models.bearing_jacobian),
+    # the innovation wrapped. Written per component: numpy's batched matmul is slow on 2-vectors.
+    U, S = len(const.origins), len(const.pair_counts)
+    dx = means[:, None, 0] - const.origins[:, 0]  # (L, U)
+    dy = means[:, None, 1] - const.origins[:, 1]
+    r2 = np.maximum(dx * dx + dy * dy, 1e-12)
+    h = np.stack((-dy / r2, dx / r2), axis=-1)  # (L, U, 2)
     inv_var = 1.0 / rig.bearing_var
-    lam_b = inv_var * H[..., :, None] * H[..., None, :]  # (L, U, 2, 2)
-    d_draw = draws[..., None, :] - const.origins  # (L, K, M, U, 2)
-    innovation = wrap_angle(
-        np.arctan2(d_draw[..., 1], d_draw[..., 0])
-        + np.sqrt(rig.bearing_var) * rng.standard_normal((L, K, M, 1))
-        - np.arctan2(d_mean[..., 1], d_mean[..., 0])[:, None, None]
-    )  # (L, K, M, U)
-    eta_b = (inv_var * innovation)[..., None] * H[:, None, None]  # (L, K, M, U, 2)
+    info = np.empty((L, U + S, 2, 2))
+    info[:, :U] = inv_var * h[..., :, None] * h[..., None, :]
+    info[:, U:] = const.stereo_info
+    bx = draws[..., 0, None] - const.origins[:, 0]  # (L, K, M, U)
+    by = draws[..., 1, None] - const.origins[:, 1]
+    innovation = wrap_angle(np.arctan2(by, bx) + np.sqrt(rig.bearing_var) * rng.standard_normal((L, K, M, 1))
+                            - np.arctan2(dy, dx)[:, None, None])
+    eta = np.empty((L, K, M, U + S, 2))
+    eta[..., :U, :] = (inv_var * innovation)[..., None] * h[:, None, None]
 
-    # Stereo: n independent looks at the point; information adds up, so n pairs give n·W⁻¹.
-    n_max = max(const.pair_counts, default=1)
-    looks = (draws - means[:, None, None, :])[..., None, :] + rng.standard_normal((L, K, M, n_max, 2)) @ const.stereo_chol_t
-    eta_s = np.cumsum(looks, axis=-2)[..., const.pair_slots, :] @ const.stereo_w_inv  # (L, K, M, S, 2)
-    lam_s = np.broadcast_to(const.stereo_info, (L,) + const.stereo_info.shape)
-
-    return HypotheticalObservations(
-        column,
-        np.concatenate((lam_b, lam_s), axis=1),
-        np.concatenate((eta_b, eta_s), axis=-2),
-        const.pair_counts,
-    )
+    # Stereo: n independent looks at the point with noise W each carry exactly the information of
+    # their average, one look with noise W/n: Λ = n·W⁻¹ and η = n·W⁻¹(z̄ − μ), z̄ = x + chol(W/n)·ν.
+    nu = rng.standard_normal((L, K, M, S, 2))
+    ex, ey = draws[..., 0, None] - means[:, None, None, 0, None], draws[..., 1, None] - means[:, None, None, 1, None]
+    w, a, n, root_n = const.stereo_w_inv, const.stereo_w_inv_chol, const.counts, const.root_counts
+    eta[..., U:, 0] = n * (w[0, 0] * ex + w[0, 1] * ey) + root_n * (a[0, 0] * nu[..., 0] + a[0, 1] * nu[..., 1])
+    eta[..., U:, 1] = n * (w[1, 0] * ex + w[1, 1] * ey) + root_n * (a[1, 0] * nu[..., 0] + a[1, 1] * nu[..., 1])
+    return HypotheticalObservations(column, info, eta, const.pair_counts)
 
 
 def landmark_kl_samples(
     means: np.ndarray, covs: np.ndarray, rig: Rig, samples: int, rng: np.random.Generator
 ) -> np.ndarray:
     """Per-draw KL(posterior ‖ prior) of independent 2-D landmark beliefs, for every mode.
+
+    With the posterior mean shifted by ``δ = Σ_post η``, the KL of each draw is
+    ``c_v + ½·ηᵀ (Σ_post Σ⁻¹ Σ_post) η`` with ``c_v`` the mean-free part: one small matrix per
+    (landmark, observation set), then a quadratic form per draw.
 
     Args:
         means: belief means (L, 2), robot frame, m.
@@ -169,10 +178,11 @@ def landmark_kl_samples(
     prior_info = inv(covs)[:, None]  # (L, 1, 2, 2)
     post = inv(prior_info + hyp.info_matrix)  # (L, V, 2, 2)
     const, _ = kl_shift_terms(post, covs[:, None], prior_info)
-    shift = (post[:, None, None] @ hyp.info_vector[..., None])[..., 0]  # posterior − prior mean (L, K, M, V, 2)
-    table = np.zeros(hyp.column.shape + (1 + post.shape[1],))
-    table[..., 1:] = kl_of_shift(const[:, None, None], prior_info[:, None, None], shift)
-    return np.take_along_axis(table, hyp.column[..., None], axis=-1)[..., 0]
+    B = (post @ prior_info @ post)[:, None, None]  # (L, 1, 1, V, 2, 2)
+    ex, ey = hyp.info_vector[..., 0], hyp.info_vector[..., 1]  # (L, K, M, V)
+    kl = const[:, None, None] + 0.5 * (B[..., 0, 0] * ex * ex + 2.0 * B[..., 0, 1] * ex * ey + B[..., 1, 1] * ey * ey)
+    chosen = hyp.column[..., None] == np.arange(1, kl.shape[-1] + 1)  # a draw yields one set, or none
+    return np.sum(kl * chosen, axis=-1)
 
 
 def landmark_information_gains(
