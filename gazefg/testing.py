@@ -41,11 +41,10 @@ def reference_kl_samples(means: np.ndarray, covs: np.ndarray, rig: Rig, samples:
     """
     means = np.asarray(means, dtype=float)
     covs = np.asarray(covs, dtype=float)
-    L, M, C = len(means), len(rig.mode_names), len(rig.cameras)
-    pair_counts = sorted({k * (k - 1) // 2 for k in range(2, C + 1)})
+    L, M = len(means), len(rig.mode_names)
     normal = rng.standard_normal((L, samples * M, 2))
-    bearing_noise = rng.standard_normal((L, samples, M, 1))
-    stereo_noise = rng.standard_normal((L, samples, M, len(pair_counts), 2))
+    bearing_noise = rng.standard_normal((L, samples, M))
+    stereo_noise = rng.standard_normal((L, samples, M, 2))
     out = np.zeros((L, samples, M))
     for l in range(L):
         chol = np.linalg.cholesky(covs[l])
@@ -61,11 +60,11 @@ def reference_kl_samples(means: np.ndarray, covs: np.ndarray, rig: Rig, samples:
                 if kind == "stereo":
                     n = len(plan)
                     R = rig.stereo_cov / n
-                    z = x + np.linalg.cholesky(R) @ stereo_noise[l, k, m, pair_counts.index(n)]
+                    z = x + np.linalg.cholesky(R) @ stereo_noise[l, k, m]
                     kf.update(z, lambda s: np.eye(2), lambda s: s, R=R)
                 else:
                     o = rig.camera_offsets[cams[0]]
-                    z = np.array([bearing(x, o) + np.sqrt(rig.bearing_var) * bearing_noise[l, k, m, 0]])
+                    z = np.array([bearing(x, o) + np.sqrt(rig.bearing_var) * bearing_noise[l, k, m]])
                     kf.update(z, lambda s: bearing_jacobian(s, o), lambda s: np.atleast_1d(bearing(s, o)),
                               R=np.array([[rig.bearing_var]]), residual=lambda a, b: wrap_angle(a - b))
                 out[l, k, m] = _kl(kf.x, kf.P, means[l], covs[l])

@@ -37,14 +37,16 @@ __all__ = ["HypotheticalObservations", "hypothetical_observations", "draw_positi
 class HypotheticalObservations:
     """What each drawn landmark position would yield in its mode, in information form.
 
-    With U distinct camera positions and S distinct numbers of stereo pairs there are V = U + S
-    observation sets: set ``u < U`` is a bearing from position u, set ``U + s`` is
-    ``pair_counts[s]`` stereo points. (The paper's cameras all sit at the origin: U = 1, S = 2.)
+    Every draw yields one *observation set* — its column: 0 = nothing; ``1 + u`` = a bearing from
+    the u-th distinct camera position (U of them; the paper's cameras all sit at the origin: U = 1);
+    ``1 + U + s`` = ``pair_counts[s]`` stereo points. Linearised at the belief mean as the EKF does,
+    a set adds ``Λ`` to the inverse covariance and ``η = Hᵀ R⁻¹ (z − h(μ))`` to the information
+    vector; the posterior mean moves by ``Σ_post η``.
 
     Attributes:
-        column: shape (L, K, M) int — 0 when the draw is in no cone of its mode, else ``1 + v``.
-        info_matrix: Λ, shape (L, V, 2, 2), m⁻² — ``Hᵀ R⁻¹ H`` at the belief mean.
-        info_vector: η, shape (L, K, M, V, 2), m⁻¹ — ``Hᵀ R⁻¹ (z − h(μ))`` for each draw.
+        column: shape (L, K, M) int — each draw's observation set.
+        info_matrix: Λ of every column, shape (L, 1 + U + S, 2, 2), m⁻²; column 0 is zero.
+        info_vector: η of each draw's own set, shape (L, K, M, 2), m⁻¹; zero where nothing is seen.
         pair_counts: the distinct numbers of stereo pairs, ascending (the paper's rig: (1, 3)).
     """
 
@@ -60,38 +62,40 @@ class _RigConstants:
 
     origins: np.ndarray  # (U, 2): the distinct camera positions bearings are measured from
     powers: np.ndarray  # (C,): 2**c, to turn "which cameras see it" into one integer code
-    column_by_code: np.ndarray  # (2**C,): observation column of each code (0: nothing)
+    column_by_code: np.ndarray  # (2**C,): observation set of each code
+    is_bearing: np.ndarray  # (1 + U + S,) float: 1 for bearing columns
+    origin_of: np.ndarray  # (1 + U + S,) int: the origin of a bearing column (0 elsewhere)
+    pairs_of: np.ndarray  # (1 + U + S,) float: the stereo pair count of a column (0 elsewhere)
     pair_counts: tuple[int, ...]
-    counts: np.ndarray  # (S,): the pair counts as floats, and their square roots
-    root_counts: np.ndarray
-    stereo_w_inv_chol: np.ndarray  # W⁻¹·chol(W)
     stereo_w_inv: np.ndarray
+    stereo_w_inv_chol: np.ndarray  # W⁻¹·chol(W)
     stereo_info: np.ndarray  # (S, 2, 2): n·W⁻¹ for each pair count n
 
 
 @lru_cache(maxsize=16)
 def _constants(rig: Rig) -> _RigConstants:
     n_cam = len(rig.cameras)
-    # Cameras at the same place measure the same bearing: score that observation set once.
+    # Cameras at the same place measure the same bearing: one observation set for them.
     origins, camera_origin = np.unique(rig.camera_offsets, axis=0, return_inverse=True)
     camera_origin = np.asarray(camera_origin, dtype=np.intp).reshape(-1)
+    U = len(origins)
     pair_counts = tuple(sorted({k * (k - 1) // 2 for k in range(2, n_cam + 1)}))
     by_code = np.zeros(2**n_cam, dtype=np.intp)
     for code in range(1, 2**n_cam):
         seen = [c for c in range(n_cam) if code >> c & 1]
         n = len(seen)
-        by_code[code] = 1 + camera_origin[seen[0]] if n == 1 else 1 + len(origins) + pair_counts.index(n * (n - 1) // 2)
+        by_code[code] = 1 + camera_origin[seen[0]] if n == 1 else 1 + U + pair_counts.index(n * (n - 1) // 2)
+    columns = 1 + U + len(pair_counts)
+    is_bearing = np.zeros(columns)
+    is_bearing[1 : 1 + U] = 1.0
+    origin_of = np.zeros(columns, dtype=np.intp)
+    origin_of[1 : 1 + U] = np.arange(U)
+    pairs_of = np.zeros(columns)
+    pairs_of[1 + U :] = pair_counts
     w_inv = np.linalg.inv(rig.stereo_cov)
     return _RigConstants(
-        origins,
-        2 ** np.arange(n_cam),
-        by_code,
-        pair_counts,
-        np.array(pair_counts, dtype=float),
-        np.sqrt(np.array(pair_counts, dtype=float)),
-        w_inv @ np.linalg.cholesky(rig.stereo_cov),
-        w_inv,
-        np.multiply.outer(np.array(pair_counts, dtype=float), w_inv),
+        origins, 2 ** np.arange(n_cam), by_code, is_bearing, origin_of, pairs_of, pair_counts, w_inv,
+        w_inv @ np.linalg.cholesky(rig.stereo_cov), np.multiply.outer(np.array(pair_counts, dtype=float), w_inv),
     )
 
 
@@ -116,40 +120,42 @@ def hypothetical_observations(
         means: belief means (L, 2), robot frame, m — where the observations are linearised.
         draws: drawn true positions (L, K, M, 2), robot frame, m: the draws of mode m are tested
             against mode m's cones.
-        rng: source of the observation noise (drawn after the caller's position draws).
+        rng: source of the observation noise (drawn after the caller's position draws): a bearing
+            noise (L, K, M) and a stereo noise (L, K, M, 2) per draw, whatever it yields.
     """
     L, K, M, _ = draws.shape
     const = _constants(rig)
-
-    # Which cameras contain each draw in its mode, and so which observation set it yields.
+    U = len(const.origins)
     column = const.column_by_code[rig.visible_per_mode(draws) @ const.powers]  # (L, K, M)
+    lane = np.arange(L)[:, None, None]
+    x, y = draws[..., 0], draws[..., 1]
 
-    # Bearings from each distinct origin: H = [−dy, dx]/‖d‖² at the mean (models.bearing_jacobian),
-    # the innovation wrapped. Written per component: numpy's batched matmul is slow on 2-vectors.
-    U, S = len(const.origins), len(const.pair_counts)
+    # Bearings: H = [−dy, dx]/‖d‖² at the mean (models.bearing_jacobian), the innovation wrapped.
+    # Written per component and gathered per draw: numpy's batched matmul is slow on 2-vectors.
     dx = means[:, None, 0] - const.origins[:, 0]  # (L, U)
     dy = means[:, None, 1] - const.origins[:, 1]
     r2 = np.maximum(dx * dx + dy * dy, 1e-12)
     h = np.stack((-dy / r2, dx / r2), axis=-1)  # (L, U, 2)
     inv_var = 1.0 / rig.bearing_var
-    info = np.empty((L, U + S, 2, 2))
-    info[:, :U] = inv_var * h[..., :, None] * h[..., None, :]
-    info[:, U:] = const.stereo_info
-    bx = draws[..., 0, None] - const.origins[:, 0]  # (L, K, M, U)
-    by = draws[..., 1, None] - const.origins[:, 1]
-    innovation = wrap_angle(np.arctan2(by, bx) + np.sqrt(rig.bearing_var) * rng.standard_normal((L, K, M, 1))
-                            - np.arctan2(dy, dx)[:, None, None])
-    eta = np.empty((L, K, M, U + S, 2))
-    eta[..., :U, :] = (inv_var * innovation)[..., None] * h[:, None, None]
+    info = np.zeros((L, 1 + U + len(const.pair_counts), 2, 2))
+    info[:, 1 : 1 + U] = inv_var * h[..., :, None] * h[..., None, :]
+    info[:, 1 + U :] = const.stereo_info
+    origin = const.origin_of[column]  # (L, K, M)
+    ox, oy = const.origins[origin, 0], const.origins[origin, 1]
+    innovation = wrap_angle(np.arctan2(y - oy, x - ox) + np.sqrt(rig.bearing_var) * rng.standard_normal((L, K, M))
+                            - np.arctan2(dy, dx)[lane, origin])
+    along = (const.is_bearing[column] * inv_var * innovation)[..., None] * h[lane, origin]  # (L, K, M, 2)
 
-    # Stereo: n independent looks at the point with noise W each carry exactly the information of
-    # their average, one look with noise W/n: Λ = n·W⁻¹ and η = n·W⁻¹(z̄ − μ), z̄ = x + chol(W/n)·ν.
-    nu = rng.standard_normal((L, K, M, S, 2))
-    ex, ey = draws[..., 0, None] - means[:, None, None, 0, None], draws[..., 1, None] - means[:, None, None, 1, None]
-    w, a, n, root_n = const.stereo_w_inv, const.stereo_w_inv_chol, const.counts, const.root_counts
-    eta[..., U:, 0] = n * (w[0, 0] * ex + w[0, 1] * ey) + root_n * (a[0, 0] * nu[..., 0] + a[0, 1] * nu[..., 1])
-    eta[..., U:, 1] = n * (w[1, 0] * ex + w[1, 1] * ey) + root_n * (a[1, 0] * nu[..., 0] + a[1, 1] * nu[..., 1])
-    return HypotheticalObservations(column, info, eta, const.pair_counts)
+    # Stereo: n looks with noise W each carry exactly the information of their average, one look with
+    # noise W/n: Λ = n·W⁻¹ and η = n·W⁻¹(z̄ − μ) with z̄ = x + chol(W/n)·ν. n = 0 off stereo columns.
+    nu = rng.standard_normal((L, K, M, 2))
+    n = const.pairs_of[column]
+    w, a = const.stereo_w_inv, const.stereo_w_inv_chol
+    ex, ey = x - means[:, None, None, 0], y - means[:, None, None, 1]
+    root_n = np.sqrt(n)
+    along[..., 0] += n * (w[0, 0] * ex + w[0, 1] * ey) + root_n * (a[0, 0] * nu[..., 0] + a[0, 1] * nu[..., 1])
+    along[..., 1] += n * (w[1, 0] * ex + w[1, 1] * ey) + root_n * (a[1, 0] * nu[..., 0] + a[1, 1] * nu[..., 1])
+    return HypotheticalObservations(column, info, along, const.pair_counts)
 
 
 def landmark_kl_samples(
@@ -176,13 +182,13 @@ def landmark_kl_samples(
     draws = draw_positions(means, covs, len(rig.mode_names), samples, rng)
     hyp = hypothetical_observations(rig, means, draws, rng)
     prior_info = inv(covs)[:, None]  # (L, 1, 2, 2)
-    post = inv(prior_info + hyp.info_matrix)  # (L, V, 2, 2)
+    post = inv(prior_info + hyp.info_matrix)  # (L, 1 + V, 2, 2); column 0: the prior itself
     const, _ = kl_shift_terms(post, covs[:, None], prior_info)
-    B = (post @ prior_info @ post)[:, None, None]  # (L, 1, 1, V, 2, 2)
-    ex, ey = hyp.info_vector[..., 0], hyp.info_vector[..., 1]  # (L, K, M, V)
-    kl = const[:, None, None] + 0.5 * (B[..., 0, 0] * ex * ex + 2.0 * B[..., 0, 1] * ex * ey + B[..., 1, 1] * ey * ey)
-    chosen = hyp.column[..., None] == np.arange(1, kl.shape[-1] + 1)  # a draw yields one set, or none
-    return np.sum(kl * chosen, axis=-1)
+    B = post @ prior_info @ post
+    table = np.stack((const, B[..., 0, 0], B[..., 0, 1], B[..., 1, 1]), axis=-1)  # (L, 1 + V, 4)
+    g = table[np.arange(len(means))[:, None, None], hyp.column]  # (L, K, M, 4)
+    ex, ey = hyp.info_vector[..., 0], hyp.info_vector[..., 1]
+    return g[..., 0] + 0.5 * (g[..., 1] * ex * ex + 2.0 * g[..., 2] * ex * ey + g[..., 3] * ey * ey)
 
 
 def landmark_information_gains(
