@@ -94,8 +94,7 @@ def joint_kl_samples(
     _, first, which = np.unique(pattern.view(np.dtype((np.void, s))).reshape(-1), return_index=True,
                                 return_inverse=True)
     patterns, which = pattern[first].astype(np.intp), which.reshape(-1)
-    lam_table = np.concatenate((np.zeros((s, 1, 2, 2)), hyp.info_matrix[seen]), axis=1)  # (s, 1 + V, 2, 2)
-    lam_blocks = lam_table[np.arange(s), patterns]  # (P, s, 2, 2)
+    lam_blocks = hyp.info_matrix[seen][np.arange(s), patterns]  # (P, s, 2, 2); column 0 is zero
     lam = np.einsum("psab,sr->psarb", lam_blocks, np.eye(s)).reshape(len(patterns), 2 * s, 2 * s)
 
     rows_s = block_indices(seen).reshape(-1)
@@ -110,9 +109,7 @@ def joint_kl_samples(
     post = 0.5 * (post + np.swapaxes(post, -1, -2))
 
     # 4. Per draw: the target's mean shift G η_S and the closed-form KL.
-    eta_table = np.concatenate((np.zeros(hyp.info_vector[seen].shape[:3] + (1, 2)), hyp.info_vector[seen]), axis=3)
-    eta = np.take_along_axis(eta_table, hyp.column[seen][..., None, None], axis=3)[..., 0, :]  # (s, K, M, 2)
-    eta = eta.transpose(1, 2, 0, 3).reshape(samples * n_modes, 2 * s)
+    eta = hyp.info_vector[seen].transpose(1, 2, 0, 3).reshape(samples * n_modes, 2 * s)  # zero where unseen
     shift = np.einsum("dtij,dj->dti", gain[which], eta)  # (K·M, T, 2)
     const, p_inv = kl_shift_terms(post, c_tt)  # (P, T), (T, 2, 2)
     kl = kl_of_shift(const[which], p_inv, shift)  # (K·M, T)

@@ -58,8 +58,8 @@ def _dense_reference(means, cov, targets, rig, samples, rng):
             for j in range(n):
                 col = hyp.column[j, k, m]
                 if col:
-                    lam[2 * j:2 * j + 2, 2 * j:2 * j + 2] = hyp.info_matrix[j, col - 1]
-                    eta[2 * j:2 * j + 2] = hyp.info_vector[j, k, m, col - 1]
+                    lam[2 * j:2 * j + 2, 2 * j:2 * j + 2] = hyp.info_matrix[j, col]
+                    eta[2 * j:2 * j + 2] = hyp.info_vector[j, k, m]
             if not lam.any():
                 continue
             post = np.linalg.inv(prior_info + lam)
