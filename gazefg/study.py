@@ -199,6 +199,7 @@ EXECUTORS = Registry(
     {
         "inline": "gazefg.study:InlineExecutor",
         "process": "gazefg.study:ProcessExecutor",
+        "distributed": "gazefg.cluster:DaskExecutor",
     },
 )
 
@@ -269,17 +270,19 @@ def run_study(
     jobs: int | None = None,
     progress: bool = True,
     specs: list[RunSpec] | None = None,
+    scheduler: str | None = None,
 ) -> list[dict[str, Any]]:
     """Run (or continue) a study into ``out``; returns the summary rows of every finished run.
 
     ``specs`` replaces the planned runs (``gazefg run`` passes one run with its own seed).
+    ``scheduler`` is a Dask scheduler's address, for the ``distributed`` executor.
     Interrupted (Ctrl-C), it keeps the finished runs, rebuilds the combined tables and re-raises.
     """
     out = Path(out)
     plan = plan_runs(config, runs, seed) if specs is None else list(specs)
     done = _prepare(out, config, plan, resume, overwrite)
     todo = [spec for spec in plan if spec.key not in done]
-    pool = EXECUTORS.make(executor, jobs=jobs)
+    pool = EXECUTORS.make(executor, jobs=jobs, **({} if scheduler is None else {"scheduler": scheduler}))
     bar = _Bar(progress, len(plan), len(plan) - len(todo))
     try:
         for result in pool.imap(functools.partial(run_one, config), todo):

@@ -14,8 +14,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, help="study seed (default: the config's)")
     parser.add_argument("--resume", action="store_true", help="continue a study in --out, skipping finished runs")
     parser.add_argument("--overwrite", action="store_true", help="discard results already in --out")
-    parser.add_argument("--executor", default="process", help="inline | process (default) | what is registered")
+    parser.add_argument("--executor", help="inline | process (default) | distributed (default with --scheduler)")
     parser.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://host:8786")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -30,8 +31,9 @@ def run(args: argparse.Namespace) -> int:
         raise StudyError("--resume and --overwrite contradict each other; choose one")
     config = load_config(args.config)
     try:
+        executor = args.executor or ("distributed" if args.scheduler else "process")
         run_study(config, args.out, runs=args.runs, seed=args.seed, resume=args.resume, overwrite=args.overwrite,
-                  executor=args.executor, jobs=args.jobs, progress=not args.no_progress)
+                  executor=executor, jobs=args.jobs, progress=not args.no_progress, scheduler=args.scheduler)
     except KeyboardInterrupt:
         print(f"gazefg: interrupted; finished runs are kept in {args.out} — rerun with --resume to continue")
         return 130

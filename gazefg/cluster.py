@@ -1,0 +1,60 @@
+"""Running a study's runs on a Dask ``distributed`` cluster.
+
+Runs are independent and seeded from the study seed, so where they execute does not change their
+results: the cluster only has to run ``run_one(config, spec)`` for each run and hand the results
+back as they finish (the study runner writes each one at once, as with the other executors).
+
+Start a cluster however suits the machines (``dask scheduler`` on one host, ``dask worker
+tcp://host:8786`` on each, every worker with gazefg installed), then::
+
+    gazefg study studies/estimators.toml --out out/est --scheduler tcp://host:8786
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+
+from .errors import StudyError
+
+__all__ = ["DaskExecutor"]
+
+
+class DaskExecutor:
+    """Submits runs to the Dask scheduler at ``scheduler`` and yields their results as they finish.
+
+    Args:
+        jobs: ignored — the cluster's workers decide how many runs execute at once.
+        scheduler: the scheduler's address, ``tcp://host:8786`` (or a ``LocalCluster``'s
+            ``scheduler_address``).
+        timeout_s: how long to wait for the scheduler to answer, s.
+    """
+
+    def __init__(self, jobs: int | None = None, scheduler: str | None = None, timeout_s: float = 10.0):
+        del jobs
+        if not scheduler:
+            raise StudyError("the distributed executor needs a scheduler address: --scheduler tcp://HOST:8786")
+        try:
+            import distributed  # noqa: F401  (only checking that it is there)
+        except ImportError:
+            raise StudyError("the distributed executor needs the 'distributed' package: "
+                             "pip install 'gazefg[cluster]'") from None
+        self.scheduler = scheduler
+        self.timeout_s = float(timeout_s)
+        self._client = None
+
+    def imap(self, fn: Callable, items: Iterable) -> Iterator:
+        from distributed import Client, as_completed
+
+        try:
+            self._client = Client(self.scheduler, timeout=self.timeout_s)
+        except (OSError, TimeoutError) as exc:
+            raise StudyError(f"no Dask scheduler answered at {self.scheduler} within {self.timeout_s:g} s ({exc})") from None
+        # pure=False: every run is its own task even if two were ever to look alike.
+        futures = self._client.map(fn, list(items), pure=False)
+        for future in as_completed(futures):
+            yield future.result()
+
+    def shutdown(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
