@@ -22,6 +22,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/decision.py --json out/bench/decision.json
+	$(PY) bench/estimators.py --json out/bench/estimators.json
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

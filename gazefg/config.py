@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import tomllib
+import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -213,7 +214,7 @@ def _coerce(value: Any, hint: Any, key: str, file: str | None) -> Any:
     bad = ConfigError(f"must be {_type_name(hint)}, got {value!r}", file=file, key=key)
     if hint is inspect.Parameter.empty or hint is Any:
         return value
-    if origin is typing.Union or str(origin) == "types.UnionType":
+    if origin is typing.Union or origin is types.UnionType:
         for option in args:
             try:
                 return _coerce(value, option, key, file)

@@ -71,6 +71,8 @@ def _isam2_params() -> gtsam.ISAM2Params:
     # update (default: every 10th).
     params.setRelinearizeThreshold(0.01)
     params.relinearizeSkip = 1
+    # Reuse the slots of factors the fixed-lag smoother removed, so its factor list stays bounded too.
+    params.findUnusedFactorSlots = True
     # QR instead of Cholesky of the normal equations, which squares the condition number: the
     # odometry chain is stiff sideways (variance ε) and soft in heading.
     params.setFactorization("QR")

@@ -1,0 +1,174 @@
+"""Benchmark: per-step cost of each estimator, and of one decision on its belief, as the map grows.
+
+For N = 4, 16 and 64 landmarks and a 500-step run, every estimator is fed the same world: the robot
+circles (v = 0.1 m/s, steered from its true pose so it stays on a 0.8 m circle despite the paper's
+control noise; one lap = 50 steps, so the first and the last 50 steps see the same geometry)
+between two rings of landmarks, the cameras cycling through the six modes. Per step it times
+
+- the estimator's step: ``update(observations)`` + ``predict(odometry)`` + ``landmarks()``;
+- one decision of the active policy on that belief (copy, predict, six modes × current and next
+  landmark) with K = 10 and K = 100 draws (the decision is only timed; it does not steer);
+
+and reports medians (and 95th percentiles) — the machine is shared, so single figures are noisy and
+the ratios are the robust ones. The smoother runs twice, with full ISAM2 and with the fixed-lag
+option, and its per-step cost over the first and the last 50 steps shows whether it grows.
+
+Targets at N = 4: smoother (fixed lag) step + decision ≤ 5 ms median and its last-50 median within
+1.5× of its first-50; ekf-slam step + decision ≤ 1 ms (decision at K = 10).
+
+    python bench/estimators.py [--json FILE] [--sizes 4 16 64] [--steps 500] [--lag 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gazefg import Control, Rig
+from gazefg.estimators import make_estimator
+from gazefg.models import wrap_angle
+from gazefg.policy import make_policy
+from gazefg.scenario import Scenario
+from gazefg.sim.kinematic import KinematicWorld
+
+SPEED = 0.1  # m/s
+EDGE = 50  # steps in the "first" and "last" windows of the growth figure
+RADIUS = EDGE * 0.1 / (2 * np.pi)  # m: one lap of the circle takes exactly EDGE steps at SPEED
+CONTROL_COV = np.diag([0.01, 0.01])  # the paper's Q
+SAMPLES = (10, 100)
+
+
+def ring_world(n: int, rig: Rig, seed: int = 0) -> Scenario:
+    """N landmarks alternately 0.45 m inside and outside the robot's circle (centre (0, R)), with
+    priors 0.3 m off (sd) and variance 0.09 m²."""
+    rng = np.random.default_rng(seed)
+    angle = np.linspace(0.0, 2 * np.pi, n, endpoint=False) + 0.3
+    radius = RADIUS + np.where(np.arange(n) % 2 == 0, -0.45, 0.45)
+    truth = np.column_stack((radius * np.sin(angle), RADIUS - radius * np.cos(angle)))
+    prior = truth + rng.normal(0.0, 0.3, truth.shape)
+    return Scenario(f"ring-{n}", np.zeros(3), truth, prior, np.tile(np.eye(2) * 0.09, (n, 1, 1)),
+                    tuple(range(1, n + 1)))
+
+
+def circling_control(pose: np.ndarray) -> Control:
+    """Stay on the circle of radius R about (0, R): feed-forward turn rate plus a correction of the
+    radial and heading errors, computed from the *true* pose (this is a benchmark harness, not a
+    navigator)."""
+    d = pose[:2] - np.array([0.0, RADIUS])
+    radial = np.hypot(*d) - RADIUS
+    tangent = np.arctan2(d[1], d[0]) + np.pi / 2
+    omega = SPEED / RADIUS + 0.5 * radial - 0.5 * float(wrap_angle(pose[2] - tangent))
+    return Control(SPEED, float(np.clip(omega, -0.6, 0.6)))
+
+
+def run(name: str, params: dict, n: int, steps: int, rig: Rig, decide_every: int = 1) -> dict[str, np.ndarray]:
+    """Per-step times (ms) of one estimator on the N-landmark ring; decisions every ``decide_every``
+    steps."""
+    scenario = ring_world(n, rig)
+    world = KinematicWorld(scenario, rig, CONTROL_COV)
+    world.reset(1)
+    belief = make_estimator(name, *scenario.robot_frame_prior(), control_cov=CONTROL_COV, **params)
+    policies = {k: make_policy("active", rig, samples=k) for k in SAMPLES}
+    for k, policy in policies.items():
+        policy.reset(np.random.default_rng(k), "a")
+    times = {"step": [], **{f"decide_{k}": [] for k in SAMPLES}, "n_obs": []}
+    modes = rig.mode_names
+    for t in range(steps):
+        observations = world.observe(rig.gaze(modes[t % len(modes)]))
+        control = circling_control(world.truth().pose)
+        tic = time.perf_counter()
+        belief.update(observations)
+        belief.predict(control, 1.0)
+        belief.landmarks()
+        times["step"].append(time.perf_counter() - tic)
+        for k, policy in policies.items():
+            if t % decide_every == 0:
+                tic = time.perf_counter()
+                policy.choose(belief, control, t % n)
+                times[f"decide_{k}"].append(time.perf_counter() - tic)
+        times["n_obs"].append(len(observations))
+        world.apply(control, rig.gaze(modes[(t + 1) % len(modes)]))
+    out = {key: 1e3 * np.array(v) for key, v in times.items() if key != "n_obs"}
+    out["n_obs"] = np.array(times["n_obs"])
+    return out
+
+
+def summarise(t: dict[str, np.ndarray]) -> dict[str, float]:
+    step = t["step"]
+    row = {"step_p50_ms": float(np.median(step)), "step_p95_ms": float(np.percentile(step, 95)),
+           "first50_p50_ms": float(np.median(step[:EDGE])), "last50_p50_ms": float(np.median(step[-EDGE:])),
+           "observations_per_step": float(np.mean(t["n_obs"])), "steps_observing": float(np.mean(t["n_obs"] > 0))}
+    row["growth"] = row["last50_p50_ms"] / row["first50_p50_ms"]
+    every = len(step) // len(t[f"decide_{SAMPLES[0]}"])
+    for k in SAMPLES:
+        d = t[f"decide_{k}"]
+        row[f"decide{k}_p50_ms"] = float(np.median(d))
+        row[f"decide{k}_p95_ms"] = float(np.percentile(d, 95))
+        row[f"step_decide{k}_p50_ms"] = float(np.median(step[::every][:len(d)] + d))
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--json", help="write the figures to this file")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[4, 16, 64], help="numbers of landmarks N")
+    parser.add_argument("--steps", type=int, default=500, help="steps per run")
+    parser.add_argument("--lag", type=int, default=10, help="the fixed-lag smoother's window, steps")
+    parser.add_argument("--decide-every", type=int, help="time a decision every this many steps "
+                        "(default: max(1, N // 16): every step up to N = 16, every 4th at N = 64)")
+    args = parser.parse_args()
+
+    rig = Rig.paper()
+    variants = [("ekf", "ekf", {}), ("ekf-slam", "ekf-slam", {}), ("smoother", "smoother (ISAM2)", {}),
+                ("smoother", f"smoother (lag {args.lag})", {"lag": args.lag})]
+    results: dict = {"steps": args.steps, "cpu_count": os.cpu_count(), "load_average_start": os.getloadavg()[0],
+                     "runs": {}}
+    head = (f"{'N':>3} {'estimator':<18} {'seeing':>6} {'obs/step':>8} {'step p50':>9} {'p95':>7} {'K=10 p50':>9} {'K=100 p50':>10} "
+            f"{'step+K10':>9} {'first50':>8} {'last50':>7} {'growth':>7}")
+    print(head + "\n" + "-" * len(head))
+    for n in args.sizes:
+        for name, label, params in variants:
+            every = args.decide_every or max(1, n // 16)
+            row = summarise(run(name, params, n, args.steps, rig, every))
+            row["decide_every"] = every
+            results["runs"][f"{label} N={n}"] = {"estimator": name, "label": label, "n_landmarks": n, **row}
+            print(f"{n:>3} {label:<18} {row['steps_observing']:>6.0%} {row['observations_per_step']:>8.2f} {row['step_p50_ms']:>9.3f} "
+                  f"{row['step_p95_ms']:>7.2f} {row['decide10_p50_ms']:>9.3f} {row['decide100_p50_ms']:>10.3f} "
+                  f"{row['step_decide10_p50_ms']:>9.3f} {row['first50_p50_ms']:>8.3f} {row['last50_p50_ms']:>7.3f} "
+                  f"{row['growth']:>6.2f}×")
+    print("(milliseconds; medians unless p95; decision = ActivePolicy.choose, six modes, current + next landmark;"
+          " seeing = steps with an observation)")
+
+    def get(label: str, n: int) -> dict | None:
+        return results["runs"].get(f"{label} N={n}")
+
+    targets = []
+    if 4 in args.sizes:
+        lag4, slam4, ekf4 = get(f"smoother (lag {args.lag})", 4), get("ekf-slam", 4), get("ekf", 4)
+        targets = [
+            ("smoother (lag) step + decision ≤ 5 ms at N = 4", lag4["step_decide10_p50_ms"], 5.0),
+            ("smoother (lag) last-50 / first-50 ≤ 1.5", lag4["growth"], 1.5),
+            ("ekf-slam step + decision ≤ 1 ms at N = 4", slam4["step_decide10_p50_ms"], 1.0),
+        ]
+        for title, value, limit in targets:
+            print(f"target: {title:<48} {value:8.3f}  {'met' if value <= limit else 'MISSED'}")
+        ratios = {"ekf-slam / ekf (step + decision, N = 4)": slam4["step_decide10_p50_ms"] / ekf4["step_decide10_p50_ms"],
+                  "smoother lag / ekf (step + decision, N = 4)": lag4["step_decide10_p50_ms"] / ekf4["step_decide10_p50_ms"]}
+        for title, value in ratios.items():
+            print(f"ratio:  {title:<48} {value:8.2f}×")
+        results["ratios"] = ratios
+    results["targets"] = [{"target": t, "value": v, "limit": lim, "met": v <= lim} for t, v, lim in targets]
+    results["load_average_end"] = os.getloadavg()[0]
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=1))
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

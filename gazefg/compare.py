@@ -1,0 +1,291 @@
+"""The estimator comparison of a study: consistency, error, visits, entropy, modes and cost.
+
+Drawn from a study's saved results (``steps.csv`` keeps each landmark's belief mean and covariance and
+its true robot-frame position at every step), for studies that ran more than one estimator:
+
+- **NEES** of landmark j at step t, ``e_jᵀ Σ_j⁻¹ e_j`` with ``e_j`` the robot-frame error of its
+  belief mean. For a consistent estimator it is χ²(2)-distributed; its average over R independent
+  runs lies in ``[χ²₀.₀₂₅(2R)/R, χ²₀.₉₇₅(2R)/R]`` 95 % of the time (the band in the figures).
+  Above the band: overconfident.
+- **RMSE** of the landmark positions, robot frame, over runs and landmarks, at each step.
+- visits, first sightings, final entropy, the chosen-mode distribution and per-step cost (median
+  and 95th percentile milliseconds of estimation and of the decision).
+
+The belief's entropy is the estimator's own: the sum of the marginal entropies for the independent
+EKF, the joint entropy for the joint estimators (lower by the information the landmarks share).
+The table gives the sum of the marginal entropies for every estimator as well, which compares like
+with like.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy import stats  # noqa: E402
+
+from .files import csv_text, write_atomic  # noqa: E402
+from .report import Results, group_table  # noqa: E402
+
+__all__ = ["landmark_errors", "nees_band", "comparison_table", "print_comparison", "write_comparison",
+           "draw_comparison", "report_comparison"]
+
+#: χ²(2) interval holding one NEES value 95 % of the time.
+NEES_LOW, NEES_HIGH = stats.chi2.ppf([0.025, 0.975], 2)
+_ESTIMATOR_COLOURS = {"ekf": "tab:orange", "ekf-slam": "tab:blue", "smoother": "tab:green"}
+_POLICY_LINES = {"active": "-", "fixed": "--", "random": ":"}
+
+
+def _colour(estimator: str, i: int) -> str:
+    return _ESTIMATOR_COLOURS.get(estimator, f"C{i + 4}")
+
+
+def landmark_errors(run: dict[str, np.ndarray], n_landmarks: int) -> tuple[np.ndarray, np.ndarray]:
+    """Robot-frame errors (steps, N, 2), m, and NEES (steps, N) of one run's landmark beliefs."""
+    cols = lambda name: np.stack([run[f"l{j}_{name}"] for j in range(1, n_landmarks + 1)], axis=1)  # noqa: E731
+    error = np.stack((cols("true_x") - cols("x"), cols("true_y") - cols("y")), axis=-1)
+    sxx, sxy, syy = cols("sxx"), cols("sxy"), cols("syy")
+    det = sxx * syy - sxy * sxy
+    ex, ey = error[..., 0], error[..., 1]
+    nees = (syy * ex * ex - 2.0 * sxy * ex * ey + sxx * ey * ey) / det
+    return error, nees
+
+
+def nees_band(runs: int, level: float = 0.95) -> tuple[float, float]:
+    """The interval holding the average of ``runs`` independent χ²(2) NEES values with ``level``."""
+    low, high = stats.chi2.ppf([(1 - level) / 2, (1 + level) / 2], 2 * runs)
+    return float(low / runs), float(high / runs)
+
+
+def _marginal_entropy(run: dict[str, np.ndarray], n_landmarks: int, step: int) -> float:
+    """Sum over landmarks of the marginal differential entropies at ``step``, nats."""
+    total = 0.0
+    for j in range(1, n_landmarks + 1):
+        det = run[f"l{j}_sxx"][step] * run[f"l{j}_syy"][step] - run[f"l{j}_sxy"][step] ** 2
+        total += 0.5 * (2 * np.log(2 * np.pi * np.e) + np.log(det))
+    return float(total)
+
+
+def comparison_table(results: Results) -> list[dict[str, Any]]:
+    """One row per (scenario, policy, estimator), extending the study's summary table."""
+    rows = []
+    mode_names = list(results.meta["config"]["rig"]["gaze_deg"])
+    for base in group_table(results):
+        group = (base["scenario"], base["policy"], base["estimator"])
+        n = results.scenarios[group[0]].n_landmarks
+        runs = results.runs_of(group)
+        errors, nees = zip(*(landmark_errors(r, n) for r in runs))
+        errors, nees = np.array(errors), np.array(nees)  # (R, T, N, 2), (R, T, N)
+        low, high = nees_band(len(runs))
+        mean_nees = nees.mean(axis=0)  # (T, N): the run average the band is for
+        modes = np.concatenate([r["mode"] for r in runs])
+        estimate_ms = np.concatenate([r["t_estimate_ms"] for r in runs])
+        decide_ms = np.concatenate([r["t_decide_ms"] for r in runs])
+        row = dict(base)
+        row.update({
+            "final_marginal_entropy_mean": float(np.mean([_marginal_entropy(r, n, -1) for r in runs])),
+            "rmse_m": float(np.sqrt(np.mean(np.sum(errors**2, axis=-1)))),
+            "final_rmse_m": float(np.sqrt(np.mean(np.sum(errors[:, -1] ** 2, axis=-1)))),
+            "anees": float(nees.mean()),
+            "median_nees": float(np.median(nees)),
+            "nees_above_975_pct": float(100.0 * np.mean(nees > NEES_HIGH)),
+            "mean_nees_in_band_pct": float(100.0 * np.mean((mean_nees >= low) & (mean_nees <= high))),
+            "estimate_p50_ms": float(np.percentile(estimate_ms, 50)),
+            "estimate_p95_ms": float(np.percentile(estimate_ms, 95)),
+            "decide_p50_ms": float(np.percentile(decide_ms, 50)),
+            "decide_p95_ms": float(np.percentile(decide_ms, 95)),
+        })
+        for m in mode_names:
+            row[f"mode_{m}_pct"] = float(100.0 * np.mean(modes == m))
+        rows.append(row)
+    return rows
+
+
+def _mode_mix(row: dict[str, Any], mode_names: list[str]) -> str:
+    return " ".join(f"{m}{row[f'mode_{m}_pct']:.0f}" for m in mode_names if row[f"mode_{m}_pct"] >= 0.5)
+
+
+_HEADERS = ["scenario", "policy", "estimator", "runs", "all visited", "visited", "final H [nats]",
+            "final ΣH marg. [nats]", "RMSE [m]", "ANEES", "NEES > χ²₀.₉₇₅ [%]", "mean NEES in band [%]",
+            "modes [%]", "estimate p50/p95 [ms]", "decide p50/p95 [ms]"]
+
+
+def _cells(row: dict[str, Any], mode_names: list[str]) -> list[str]:
+    return [row["scenario"], row["policy"], row["estimator"], str(row["runs"]),
+            f"{row['visited_all']} ({row['visited_all_pct']:.0f} %)", f"{row['visited_mean']:.2f}",
+            f"{row['final_entropy_mean']:.2f}", f"{row['final_marginal_entropy_mean']:.2f}", f"{row['rmse_m']:.3f}",
+            f"{row['anees']:.1f}", f"{row['nees_above_975_pct']:.1f}", f"{row['mean_nees_in_band_pct']:.0f}",
+            _mode_mix(row, mode_names), f"{row['estimate_p50_ms']:.2f} / {row['estimate_p95_ms']:.2f}",
+            f"{row['decide_p50_ms']:.2f} / {row['decide_p95_ms']:.2f}"]
+
+
+def print_comparison(results: Results, rows: list[dict[str, Any]]) -> None:
+    """The comparison table on the terminal, one table per scenario."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    mode_names = list(results.meta["config"]["rig"]["gaze_deg"])
+    console = Console(width=None if Console().is_terminal else 200)
+    for scenario in dict.fromkeys(r["scenario"] for r in rows):
+        table = Table(title=f"{results.meta['config']['study']['name']} — {scenario}: estimators compared")
+        for h in _HEADERS[1:]:
+            table.add_column(escape(h), justify="left" if h in ("policy", "estimator", "modes [%]") else "right")
+        for row in rows:
+            if row["scenario"] == scenario:
+                table.add_row(*_cells(row, mode_names)[1:])
+        console.print(table)
+
+
+def write_comparison(results: Results, rows: list[dict[str, Any]]) -> list[Path]:
+    """``tables/estimators.csv`` (numbers) and ``tables/estimators.md`` (the printed table)."""
+    folder = results.out / "tables"
+    folder.mkdir(exist_ok=True)
+    mode_names = list(results.meta["config"]["rig"]["gaze_deg"])
+    write_atomic(folder / "estimators.csv", csv_text(rows))
+    lines = ["| " + " | ".join(_HEADERS) + " |", "|" + "---|" * len(_HEADERS)]
+    lines += ["| " + " | ".join(_cells(r, mode_names)) + " |" for r in rows]
+    write_atomic(folder / "estimators.md", "\n".join(lines) + "\n")
+    return [folder / "estimators.csv", folder / "estimators.md"]
+
+
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _estimators(results: Results) -> list[str]:
+    return list(dict.fromkeys(g[2] for g in results.groups()))
+
+
+def nees_figure(results: Results, scenario: str, folder: Path) -> Path:
+    """Run-averaged NEES of each landmark over time with the 95 % band: rows policies, columns
+    estimators."""
+    groups = [g for g in results.groups() if g[0] == scenario]
+    policies = list(dict.fromkeys(g[1] for g in groups))
+    estimators = _estimators(results)
+    n = results.scenarios[scenario].n_landmarks
+    dt = float(results.meta["config"]["study"]["dt"])
+    fig, axes = plt.subplots(len(policies), len(estimators), figsize=(4.2 * len(estimators), 3.2 * len(policies)),
+                             sharex=True, sharey=True, squeeze=False)
+    for (p, e), ax in np.ndenumerate(axes):
+        group = (scenario, policies[p], estimators[e])
+        runs = results.runs_of(group)
+        if not runs:
+            ax.set_visible(False)
+            continue
+        nees = np.array([landmark_errors(r, n)[1] for r in runs])  # (R, T, N)
+        t = runs[0]["t"] * dt
+        low, high = nees_band(len(runs))
+        ax.axhspan(low, high, color="0.85", lw=0, label=f"95 % band ({len(runs)} runs)")
+        ax.axhline(2.0, color="0.5", lw=0.8)
+        for j in range(n):
+            ax.plot(t, nees[:, :, j].mean(axis=0), lw=1.0, label=f"landmark {j + 1}")
+        ax.set_yscale("log")
+        ax.set_title(f"{estimators[e]}, {policies[p]}", fontsize=10)
+        if p == len(policies) - 1:
+            ax.set_xlabel("time [s]")
+        if e == 0:
+            ax.set_ylabel("NEES, mean over runs [–]")
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].legend(fontsize=7, loc="upper left")
+    fig.suptitle(f"{scenario}: landmark NEES over time (χ²(2) mean 2; above the band = overconfident)")
+    fig.tight_layout()
+    return _save(fig, folder / f"nees_{scenario}.png")
+
+
+def rmse_figure(results: Results, scenario: str, folder: Path) -> Path:
+    """RMSE of the robot-frame landmark positions over time, per estimator and policy."""
+    n = results.scenarios[scenario].n_landmarks
+    dt = float(results.meta["config"]["study"]["dt"])
+    estimators = _estimators(results)
+    fig, ax = plt.subplots(figsize=(7.0, 4.0))
+    for group in (g for g in results.groups() if g[0] == scenario):
+        runs = results.runs_of(group)
+        errors = np.array([landmark_errors(r, n)[0] for r in runs])  # (R, T, N, 2)
+        rmse = np.sqrt(np.mean(np.sum(errors**2, axis=-1), axis=(0, 2)))
+        ax.plot(runs[0]["t"] * dt, rmse, _POLICY_LINES.get(group[1], "-."),
+                color=_colour(group[2], estimators.index(group[2])), label=f"{group[2]}, {group[1]}")
+    ax.set_yscale("log")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("landmark RMSE, robot frame [m]")
+    ax.set_title(f"{scenario}: landmark position error over time (all landmarks, all runs)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    return _save(fig, folder / f"rmse_{scenario}.png")
+
+
+def _bars(ax, rows: list[dict[str, Any]], estimators: list[str], labels: list[str], value) -> None:
+    width = 0.8 / len(estimators)
+    for k, e in enumerate(estimators):
+        heights = [value(r) for r in rows if r["estimator"] == e]
+        ax.bar(np.arange(len(labels)) + (k - (len(estimators) - 1) / 2) * width, heights, width,
+               color=_colour(e, k), label=e)
+    ax.set_xticks(range(len(labels)), labels, fontsize=8)
+
+
+def visits_figure(results: Results, rows: list[dict[str, Any]], folder: Path) -> Path:
+    """Runs that visited every landmark, and landmarks visited on average, per estimator."""
+    estimators = _estimators(results)
+    labels = list(dict.fromkeys(f"{r['scenario']}\n{r['policy']}" for r in rows))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10.0, 3.8))
+    _bars(left, rows, estimators, labels, lambda r: r["visited_all_pct"])
+    left.set_ylabel("runs visiting all landmarks [%]")
+    left.set_ylim(0, 105)
+    _bars(right, rows, estimators, labels, lambda r: r["visited_mean"])
+    right.set_ylabel("landmarks visited, mean over runs [–]")
+    for ax in (left, right):
+        ax.grid(alpha=0.3, axis="y")
+    left.legend(fontsize=8)
+    fig.suptitle("Landmarks visited, per estimator")
+    fig.tight_layout()
+    return _save(fig, folder / "visits.png")
+
+
+def cost_figure(results: Results, folder: Path) -> Path:
+    """Median and 95th-percentile milliseconds per step for estimation and for the decision."""
+    estimators = _estimators(results)
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6))
+    for ax, column, title in ((axes[0], "t_estimate_ms", "estimation (update + predict)"),
+                              (axes[1], "t_decide_ms", "decision (active policy)")):
+        for k, e in enumerate(estimators):
+            runs = [r for g in results.groups() if g[2] == e and (column != "t_decide_ms" or g[1] == "active")
+                    for r in results.runs_of(g)]
+            if not runs:
+                continue
+            ms = np.concatenate([r[column] for r in runs])
+            p50, p95 = np.percentile(ms, [50, 95])
+            ax.bar(k - 0.2, p50, 0.4, color=_colour(e, k), label="median" if k == 0 else None)
+            ax.bar(k + 0.2, p95, 0.4, color=_colour(e, k), alpha=0.45, label="95th percentile" if k == 0 else None)
+        ax.set_xticks(range(len(estimators)), estimators)
+        ax.set_yscale("log")
+        ax.set_ylabel("time per step [ms]")
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3, axis="y", which="both")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Cost per step, per estimator (all scenarios and runs)")
+    fig.tight_layout()
+    return _save(fig, folder / "cost.png")
+
+
+def draw_comparison(results: Results, rows: list[dict[str, Any]]) -> list[Path]:
+    """Every comparison figure into ``OUT/figures``."""
+    folder = results.out / "figures"
+    folder.mkdir(exist_ok=True)
+    written = []
+    for scenario in dict.fromkeys(g[0] for g in results.groups()):
+        written += [nees_figure(results, scenario, folder), rmse_figure(results, scenario, folder)]
+    return written + [visits_figure(results, rows, folder), cost_figure(results, folder)]
+
+
+def report_comparison(results: Results) -> list[Path]:
+    """Print the comparison and write its tables and figures (for a study of several estimators)."""
+    rows = comparison_table(results)
+    print_comparison(results, rows)
+    return write_comparison(results, rows) + draw_comparison(results, rows)
