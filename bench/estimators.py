@@ -9,9 +9,11 @@ between two rings of landmarks, the cameras cycling through the six modes. Per s
 - one decision of the active policy on that belief (copy, predict, six modes × current and next
   landmark) with K = 10 and K = 100 draws (the decision is only timed; it does not steer);
 
-and reports medians (and 95th percentiles) — the machine is shared, so single figures are noisy and
-the ratios are the robust ones. The smoother runs twice, with full ISAM2 and with the fixed-lag
-option, and its per-step cost over the first and the last 50 steps shows whether it grows.
+and reports medians (and 95th percentiles) of the process's CPU time, single-threaded BLAS: the
+machine is shared, and wall-clock time would mostly measure the other users (on an idle core the
+two agree). The smoother runs twice, with full ISAM2 and with the fixed-lag
+option, and its per-step cost over the first and the last 50 steps shows whether it grows (one lap
+is 50 steps; "vs lap 2" compares the last lap with the second, after every landmark has been seen).
 
 Targets at N = 4: smoother (fixed lag) step + decision ≤ 5 ms median and its last-50 median within
 1.5× of its first-50; ekf-slam step + decision ≤ 1 ms (decision at K = 10).
@@ -21,20 +23,25 @@ Targets at N = 4: smoother (fixed lag) step + decision ≤ 5 ms median and its l
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import time
-from pathlib import Path
 
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: CPU time = this thread's work
 
-from gazefg import Control, Rig
-from gazefg.estimators import make_estimator
-from gazefg.models import wrap_angle
-from gazefg.policy import make_policy
-from gazefg.scenario import Scenario
-from gazefg.sim.kinematic import KinematicWorld
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from gazefg import Control, Rig  # noqa: E402
+from gazefg.estimators import make_estimator  # noqa: E402
+from gazefg.models import wrap_angle  # noqa: E402
+from gazefg.policy import make_policy  # noqa: E402
+from gazefg.scenario import Scenario  # noqa: E402
+from gazefg.sim.kinematic import KinematicWorld  # noqa: E402
+
+clock = time.process_time  # CPU seconds of this process (see the module docstring)
 
 SPEED = 0.1  # m/s
 EDGE = 50  # steps in the "first" and "last" windows of the growth figure
@@ -81,16 +88,16 @@ def run(name: str, params: dict, n: int, steps: int, rig: Rig, decide_every: int
     for t in range(steps):
         observations = world.observe(rig.gaze(modes[t % len(modes)]))
         control = circling_control(world.truth().pose)
-        tic = time.perf_counter()
+        tic = clock()
         belief.update(observations)
         belief.predict(control, 1.0)
         belief.landmarks()
-        times["step"].append(time.perf_counter() - tic)
+        times["step"].append(clock() - tic)
         for k, policy in policies.items():
             if t % decide_every == 0:
-                tic = time.perf_counter()
+                tic = clock()
                 policy.choose(belief, control, t % n)
-                times[f"decide_{k}"].append(time.perf_counter() - tic)
+                times[f"decide_{k}"].append(clock() - tic)
         times["n_obs"].append(len(observations))
         world.apply(control, rig.gaze(modes[(t + 1) % len(modes)]))
     out = {key: 1e3 * np.array(v) for key, v in times.items() if key != "n_obs"}
@@ -102,8 +109,11 @@ def summarise(t: dict[str, np.ndarray]) -> dict[str, float]:
     step = t["step"]
     row = {"step_p50_ms": float(np.median(step)), "step_p95_ms": float(np.percentile(step, 95)),
            "first50_p50_ms": float(np.median(step[:EDGE])), "last50_p50_ms": float(np.median(step[-EDGE:])),
+           # the second lap: every landmark has been seen once, the map's fill-in is done
+           "second50_p50_ms": float(np.median(step[EDGE:2 * EDGE])),
            "observations_per_step": float(np.mean(t["n_obs"])), "steps_observing": float(np.mean(t["n_obs"] > 0))}
     row["growth"] = row["last50_p50_ms"] / row["first50_p50_ms"]
+    row["growth_after_first_lap"] = row["last50_p50_ms"] / row["second50_p50_ms"]
     every = len(step) // len(t[f"decide_{SAMPLES[0]}"])
     for k in SAMPLES:
         d = t[f"decide_{k}"]
@@ -129,7 +139,7 @@ def main() -> None:
     results: dict = {"steps": args.steps, "cpu_count": os.cpu_count(), "load_average_start": os.getloadavg()[0],
                      "runs": {}}
     head = (f"{'N':>3} {'estimator':<18} {'seeing':>6} {'obs/step':>8} {'step p50':>9} {'p95':>7} {'K=10 p50':>9} {'K=100 p50':>10} "
-            f"{'step+K10':>9} {'first50':>8} {'last50':>7} {'growth':>7}")
+            f"{'step+K10':>9} {'first50':>8} {'last50':>7} {'growth':>7} {'vs lap 2':>8}")
     print(head + "\n" + "-" * len(head))
     for n in args.sizes:
         for name, label, params in variants:
@@ -140,8 +150,8 @@ def main() -> None:
             print(f"{n:>3} {label:<18} {row['steps_observing']:>6.0%} {row['observations_per_step']:>8.2f} {row['step_p50_ms']:>9.3f} "
                   f"{row['step_p95_ms']:>7.2f} {row['decide10_p50_ms']:>9.3f} {row['decide100_p50_ms']:>10.3f} "
                   f"{row['step_decide10_p50_ms']:>9.3f} {row['first50_p50_ms']:>8.3f} {row['last50_p50_ms']:>7.3f} "
-                  f"{row['growth']:>6.2f}×")
-    print("(milliseconds; medians unless p95; decision = ActivePolicy.choose, six modes, current + next landmark;"
+                  f"{row['growth']:>6.2f}× {row['growth_after_first_lap']:>7.2f}×")
+    print("(CPU milliseconds; medians unless p95; decision = ActivePolicy.choose, six modes, current + next landmark;"
           " seeing = steps with an observation)")
 
     def get(label: str, n: int) -> dict | None:

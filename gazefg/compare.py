@@ -7,9 +7,17 @@ its true robot-frame position at every step), for studies that ran more than one
   belief mean. For a consistent estimator it is χ²(2)-distributed; its average over R independent
   runs lies in ``[χ²₀.₀₂₅(2R)/R, χ²₀.₉₇₅(2R)/R]`` 95 % of the time (the band in the figures).
   Above the band: overconfident.
+  The table splits it: landmarks already *seen* while the robot drives (how honest the belief is
+  about what it has observed; χ²(2) exceeds χ²₀.₉₇₅ 2.5 % of the time), and landmarks not yet seen
+  (their NEES reflects the scenario's prior — "prior-off" puts two priors 2 σ off on purpose — and
+  their spread √tr Σ shows how far the motion error has blurred them). Steps after the robot has
+  parked at the last landmark are left out of both: it keeps looking at a landmark a few centimetres
+  away, where a bearing says next to nothing about range and every estimator's linearisation fails.
 - **RMSE** of the landmark positions, robot frame, over runs and landmarks, at each step.
-- visits, first sightings, final entropy, the chosen-mode distribution and per-step cost (median
-  and 95th percentile milliseconds of estimation and of the decision).
+- visits (also run by run against the first estimator of the study: with common random numbers
+  the runs pair up, and the discordant pairs get an exact sign test), first sightings, final
+  entropy, the chosen-mode distribution and per-step cost (median and 95th percentile
+  milliseconds of estimation and of the decision, wall clock as the loop records it).
 
 The belief's entropy is the estimator's own: the sum of the marginal entropies for the independent
 EKF, the joint entropy for the joint estimators (lower by the information the landmarks share).
@@ -56,6 +64,18 @@ def landmark_errors(run: dict[str, np.ndarray], n_landmarks: int) -> tuple[np.nd
     return error, nees
 
 
+def seen_and_driving(run: dict[str, np.ndarray], n_landmarks: int) -> tuple[np.ndarray, np.ndarray]:
+    """Masks of one run: (steps, N) — landmark j has been observed by step t; (steps,) — the robot is
+    still driving (it stops, parked at the last landmark, once it believes it has reached it)."""
+    steps = len(run["t"])
+    seen = np.zeros((steps, n_landmarks), dtype=bool)
+    for t, cell in enumerate(run["seen"]):
+        text = "" if isinstance(cell, float) and np.isnan(cell) else str(cell)
+        for j in (int(float(x)) - 1 for x in text.split(";") if x):
+            seen[t:, j] = True
+    return seen, np.asarray(run["done"]).astype(str) != "true"
+
+
 def nees_band(runs: int, level: float = 0.95) -> tuple[float, float]:
     """The interval holding the average of ``runs`` independent χ²(2) NEES values with ``level``."""
     low, high = stats.chi2.ppf([(1 - level) / 2, (1 + level) / 2], 2 * runs)
@@ -71,18 +91,40 @@ def _marginal_entropy(run: dict[str, np.ndarray], n_landmarks: int, step: int) -
     return float(total)
 
 
+def _visited_all(results: Results, group: tuple[str, str, str]) -> dict[int, bool]:
+    return {int(r["run"]): r["visited_all"] == "true" for r in results.summary
+            if (r["scenario"], r["policy"], r["estimator"]) == group}
+
+
+def paired_visits(results: Results, group: tuple[str, str, str], reference: str) -> tuple[int, int, float]:
+    """Runs (matched by run index, so by seed) in which only ``reference`` / only ``group``'s
+    estimator visited every landmark, and the exact two-sided sign test's p-value on those
+    discordant pairs (common random numbers make the pairing meaningful)."""
+    mine, theirs = _visited_all(results, group), _visited_all(results, (group[0], group[1], reference))
+    common = sorted(set(mine) & set(theirs))
+    only_ref = sum(theirs[r] and not mine[r] for r in common)
+    only_mine = sum(mine[r] and not theirs[r] for r in common)
+    p = stats.binomtest(only_mine, only_ref + only_mine).pvalue if only_ref + only_mine else 1.0
+    return only_ref, only_mine, float(p)
+
+
 def comparison_table(results: Results) -> list[dict[str, Any]]:
-    """One row per (scenario, policy, estimator), extending the study's summary table."""
+    """One row per (scenario, policy, estimator), extending the study's summary table. Visits are
+    also compared run by run with the study's first estimator (the reference)."""
     rows = []
     mode_names = list(results.meta["config"]["rig"]["gaze_deg"])
+    reference = _estimators(results)[0]
     for base in group_table(results):
         group = (base["scenario"], base["policy"], base["estimator"])
         n = results.scenarios[group[0]].n_landmarks
         runs = results.runs_of(group)
         errors, nees = zip(*(landmark_errors(r, n) for r in runs))
         errors, nees = np.array(errors), np.array(nees)  # (R, T, N, 2), (R, T, N)
-        low, high = nees_band(len(runs))
-        mean_nees = nees.mean(axis=0)  # (T, N): the run average the band is for
+        seen, driving = (np.array(m) for m in zip(*(seen_and_driving(r, n) for r in runs)))  # (R, T, N), (R, T)
+        observed = seen & driving[..., None]
+        unobserved = ~seen & driving[..., None]
+        sd = np.sqrt(np.stack([np.stack([r[f"l{j}_sxx"] + r[f"l{j}_syy"] for j in range(1, n + 1)], axis=1)
+                               for r in runs]))  # (R, T, N): √tr Σ, m
         modes = np.concatenate([r["mode"] for r in runs])
         estimate_ms = np.concatenate([r["t_estimate_ms"] for r in runs])
         decide_ms = np.concatenate([r["t_decide_ms"] for r in runs])
@@ -92,9 +134,11 @@ def comparison_table(results: Results) -> list[dict[str, Any]]:
             "rmse_m": float(np.sqrt(np.mean(np.sum(errors**2, axis=-1)))),
             "final_rmse_m": float(np.sqrt(np.mean(np.sum(errors[:, -1] ** 2, axis=-1)))),
             "anees": float(nees.mean()),
-            "median_nees": float(np.median(nees)),
-            "nees_above_975_pct": float(100.0 * np.mean(nees > NEES_HIGH)),
-            "mean_nees_in_band_pct": float(100.0 * np.mean((mean_nees >= low) & (mean_nees <= high))),
+            "anees_observed": _mean(nees[observed]),
+            "median_nees_observed": float(np.median(nees[observed])) if observed.any() else np.nan,
+            "nees_above_975_observed_pct": _mean(100.0 * (nees[observed] > NEES_HIGH)),
+            "anees_unobserved": _mean(nees[unobserved]),
+            "sd_unobserved_median_m": float(np.median(sd[unobserved])) if unobserved.any() else np.nan,
             "estimate_p50_ms": float(np.percentile(estimate_ms, 50)),
             "estimate_p95_ms": float(np.percentile(estimate_ms, 95)),
             "decide_p50_ms": float(np.percentile(decide_ms, 50)),
@@ -102,24 +146,36 @@ def comparison_table(results: Results) -> list[dict[str, Any]]:
         })
         for m in mode_names:
             row[f"mode_{m}_pct"] = float(100.0 * np.mean(modes == m))
+        row["reference"] = reference
+        row["only_reference_visited_all"], row["only_this_visited_all"], row["paired_p"] = \
+            paired_visits(results, group, reference)
         rows.append(row)
     return rows
+
+
+def _mean(values: np.ndarray) -> float:
+    return float(np.mean(values)) if np.size(values) else float("nan")
 
 
 def _mode_mix(row: dict[str, Any], mode_names: list[str]) -> str:
     return " ".join(f"{m}{row[f'mode_{m}_pct']:.0f}" for m in mode_names if row[f"mode_{m}_pct"] >= 0.5)
 
 
-_HEADERS = ["scenario", "policy", "estimator", "runs", "all visited", "visited", "final H [nats]",
-            "final ΣH marg. [nats]", "RMSE [m]", "ANEES", "NEES > χ²₀.₉₇₅ [%]", "mean NEES in band [%]",
-            "modes [%]", "estimate p50/p95 [ms]", "decide p50/p95 [ms]"]
+_HEADERS = ["scenario", "policy", "estimator", "runs", "all visited", "vs ref.: only ref./only this (p)", "visited",
+            "final H [nats]",
+            "final ΣH marg. [nats]", "RMSE [m]", "ANEES seen", "seen NEES > χ²₀.₉₇₅ [%]", "ANEES unseen",
+            "sd unseen [m]", "modes [%]", "estimate p50/p95 [ms]", "decide p50/p95 [ms]"]
 
 
 def _cells(row: dict[str, Any], mode_names: list[str]) -> list[str]:
     return [row["scenario"], row["policy"], row["estimator"], str(row["runs"]),
-            f"{row['visited_all']} ({row['visited_all_pct']:.0f} %)", f"{row['visited_mean']:.2f}",
+            f"{row['visited_all']} ({row['visited_all_pct']:.0f} %)",
+            "reference" if row["estimator"] == row["reference"] else
+            f"{row['only_reference_visited_all']}/{row['only_this_visited_all']} (p = {row['paired_p']:.2f})",
+            f"{row['visited_mean']:.2f}",
             f"{row['final_entropy_mean']:.2f}", f"{row['final_marginal_entropy_mean']:.2f}", f"{row['rmse_m']:.3f}",
-            f"{row['anees']:.1f}", f"{row['nees_above_975_pct']:.1f}", f"{row['mean_nees_in_band_pct']:.0f}",
+            f"{row['anees_observed']:.2f}", f"{row['nees_above_975_observed_pct']:.1f}",
+            f"{row['anees_unobserved']:.2f}", f"{row['sd_unobserved_median_m']:.2f}",
             _mode_mix(row, mode_names), f"{row['estimate_p50_ms']:.2f} / {row['estimate_p95_ms']:.2f}",
             f"{row['decide_p50_ms']:.2f} / {row['decide_p95_ms']:.2f}"]
 
@@ -187,6 +243,9 @@ def nees_figure(results: Results, scenario: str, folder: Path) -> Path:
         ax.axhline(2.0, color="0.5", lw=0.8)
         for j in range(n):
             ax.plot(t, nees[:, :, j].mean(axis=0), lw=1.0, label=f"landmark {j + 1}")
+        parked = [np.argmax(~d) for d in (seen_and_driving(r, n)[1] for r in runs) if (~d).any()]
+        if parked:
+            ax.axvline(np.median(parked) * dt, color="k", ls=":", lw=0.8, label="median arrival (parked after)")
         ax.set_yscale("log")
         ax.set_title(f"{estimators[e]}, {policies[p]}", fontsize=10)
         if p == len(policies) - 1:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gazefg.compare import comparison_table, landmark_errors, nees_band, report_comparison
+from gazefg.compare import comparison_table, landmark_errors, nees_band, report_comparison, seen_and_driving
 from gazefg.config import load_config
 from gazefg.report import load_results
 from gazefg.study import run_study
@@ -39,17 +39,33 @@ def test_nees_of_a_known_error():
     assert nees[0, 0] == pytest.approx(0.3**2 / 0.09 + 0.4**2 / 0.04)
 
 
+def test_seen_and_driving_masks():
+    run = {"t": np.arange(4.0), "seen": np.array(["", "2", "1;2", ""], dtype=object),
+           "done": np.array(["false", "false", "true", "true"])}
+    seen, driving = seen_and_driving(run, 3)
+    np.testing.assert_array_equal(seen, [[0, 0, 0], [0, 1, 0], [1, 1, 0], [1, 1, 0]])
+    np.testing.assert_array_equal(driving, [True, True, False, False])
+    # a column of single numbers is read back as floats (NaN where empty)
+    run["seen"] = np.array([np.nan, 2.0, 3.0, np.nan])
+    np.testing.assert_array_equal(seen_and_driving(run, 3)[0][-1], [0, 1, 1])
+
+
 @pytest.mark.slow
 def test_comparison_report(results, capsys):
     rows = comparison_table(results)
     assert len(rows) == 2 * 2 * 3
     for row in rows:
-        assert row["runs"] == 2 and np.isfinite(row["anees"]) and row["rmse_m"] > 0
+        assert row["runs"] == 2 and np.isfinite(row["anees"]) and np.isfinite(row["anees_observed"])
+        assert row["rmse_m"] > 0 and row["sd_unobserved_median_m"] > 0
         assert sum(row[f"mode_{m}_pct"] for m in "abcdef") == pytest.approx(100.0)
         if row["estimator"] == "ekf":  # independent landmarks: the belief's entropy is the marginal sum
             assert row["final_entropy_mean"] == pytest.approx(row["final_marginal_entropy_mean"], abs=1e-6)
         else:  # joint: the shared pose makes the landmarks dependent, so the joint entropy is lower
             assert row["final_entropy_mean"] < row["final_marginal_entropy_mean"]
+        pairs = row["only_reference_visited_all"] + row["only_this_visited_all"]
+        assert row["reference"] == "ekf" and 0 <= pairs <= 2 and 0 < row["paired_p"] <= 1
+        if row["estimator"] == "ekf":
+            assert pairs == 0
     fixed = [r for r in rows if r["policy"] == "fixed"]
     assert all(r["mode_a_pct"] == 100.0 for r in fixed)
     written = report_comparison(results)
