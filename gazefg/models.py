@@ -46,6 +46,7 @@ def transition(points: np.ndarray, v: float, omega: float, dt: float) -> np.ndar
 
     Args:
         points: robot-frame positions before the step, shape (..., 2), m.
+        v, omega: the control; arrays broadcasting against ``points[..., 0]`` are allowed.
     Returns:
         robot-frame positions after the step, same shape.
     """
@@ -53,7 +54,10 @@ def transition(points: np.ndarray, v: float, omega: float, dt: float) -> np.ndar
     dx, dy, dth = displacement(v, omega, dt)
     c, s = np.cos(dth), np.sin(dth)
     x, y = points[..., 0], points[..., 1]
-    return np.stack((c * x + s * y - dx, -s * x + c * y - dy), axis=-1)
+    out = np.empty(np.broadcast_shapes(points.shape, np.shape(c) + (2,)))
+    out[..., 0] = c * x + s * y - dx
+    out[..., 1] = -s * x + c * y - dy
+    return out
 
 
 def transition_jacobians(points: np.ndarray, v: float, omega: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -67,13 +71,12 @@ def transition_jacobians(points: np.ndarray, v: float, omega: float, dt: float) 
     c, s = np.cos(dth), np.sin(dth)
     F_s = np.array([[c, s], [-s, c]])
     x, y = points[..., 0], points[..., 1]
-    # d/dv of -(Δx, Δy) and d/dω of R(-ωdt)·l - (Δx, Δy)
-    dv = np.broadcast_to(np.array([-dt * c, dt * s]), points.shape)
-    dw = np.stack(
-        (dt * (-s * x + c * y) + v * dt * dt * s, dt * (-c * x - s * y) + v * dt * dt * c),
-        axis=-1,
-    )
-    F_u = np.stack((dv, dw), axis=-1)
+    F_u = np.empty(points.shape + (2,))
+    # column 0: d/dv of −(Δx, Δy); column 1: d/dω of R(−ωdt)·l − (Δx, Δy)
+    F_u[..., 0, 0] = -dt * c
+    F_u[..., 1, 0] = dt * s
+    F_u[..., 0, 1] = dt * (-s * x + c * y) + v * dt * dt * s
+    F_u[..., 1, 1] = dt * (-c * x - s * y) + v * dt * dt * c
     return F_s, F_u
 
 

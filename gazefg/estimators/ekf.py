@@ -31,6 +31,13 @@ class _LandmarkFilter(ExtendedKalmanFilter):
         self.x = u
 
 
+def _clone(kf: _LandmarkFilter) -> _LandmarkFilter:
+    """A shallow copy of a filter (what ``copy.copy`` does, without its protocol overhead)."""
+    twin = object.__new__(_LandmarkFilter)
+    twin.__dict__.update(kf.__dict__)
+    return twin
+
+
 def _angle_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return wrap_angle(np.subtract(a, b))
 
@@ -110,5 +117,5 @@ class EkfBelief(BeliefBase):
         # into them (nor does this class), so shallow copies of the filters are independent and ~10x
         # cheaper than deepcopy; tests/test_ekf.py checks the independence.
         new = _copy.copy(self)
-        new.filters = [_copy.copy(kf) for kf in self.filters]
+        new.filters = [_clone(kf) for kf in self.filters]
         return new

@@ -105,9 +105,10 @@ def draw_positions(means: np.ndarray, covs: np.ndarray, n_modes: int, samples: i
     L = len(means)
     n = rng.standard_normal((L, samples * n_modes, 2))
     chol = cholesky(covs)[:, None]  # (L, 1, 2, 2); components keep numpy off its slow tiny-matmul path
-    x = means[:, None, 0] + chol[..., 0, 0] * n[..., 0]
-    y = means[:, None, 1] + chol[..., 1, 0] * n[..., 0] + chol[..., 1, 1] * n[..., 1]
-    return np.stack((x, y), axis=-1).reshape(L, samples, n_modes, 2)
+    out = np.empty_like(n)
+    out[..., 0] = means[:, None, 0] + chol[..., 0, 0] * n[..., 0]
+    out[..., 1] = means[:, None, 1] + chol[..., 1, 0] * n[..., 0] + chol[..., 1, 1] * n[..., 1]
+    return out.reshape(L, samples, n_modes, 2)
 
 
 def hypothetical_observations(
@@ -135,7 +136,8 @@ def hypothetical_observations(
     dx = means[:, None, 0] - const.origins[:, 0]  # (L, U)
     dy = means[:, None, 1] - const.origins[:, 1]
     r2 = np.maximum(dx * dx + dy * dy, 1e-12)
-    h = np.stack((-dy / r2, dx / r2), axis=-1)  # (L, U, 2)
+    h = np.empty(dx.shape + (2,))  # (L, U, 2)
+    h[..., 0], h[..., 1] = -dy / r2, dx / r2
     inv_var = 1.0 / rig.bearing_var
     info = np.zeros((L, 1 + U + len(const.pair_counts), 2, 2))
     info[:, 1 : 1 + U] = inv_var * h[..., :, None] * h[..., None, :]
@@ -185,7 +187,8 @@ def landmark_kl_samples(
     post = inv(prior_info + hyp.info_matrix)  # (L, 1 + V, 2, 2); column 0: the prior itself
     const, _ = kl_shift_terms(post, covs[:, None], prior_info)
     B = post @ prior_info @ post
-    table = np.stack((const, B[..., 0, 0], B[..., 0, 1], B[..., 1, 1]), axis=-1)  # (L, 1 + V, 4)
+    table = np.empty(const.shape + (4,))  # (L, 1 + V, 4): what a draw of each column needs
+    table[..., 0], table[..., 1], table[..., 2], table[..., 3] = const, B[..., 0, 0], B[..., 0, 1], B[..., 1, 1]
     g = table[np.arange(len(means))[:, None, None], hyp.column]  # (L, K, M, 4)
     ex, ey = hyp.info_vector[..., 0], hyp.info_vector[..., 1]
     return g[..., 0] + 0.5 * (g[..., 1] * ex * ex + 2.0 * g[..., 2] * ex * ey + g[..., 3] * ey * ey)
