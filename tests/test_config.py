@@ -28,44 +28,29 @@ def test_the_paper_config_loads_with_paper_values(paper_config):
     assert c.rig.fov_deg == 50 and c.rig.range_m == 2.5 and c.policies["active"]["samples"] == 10
 
 
-@pytest.mark.parametrize(
-    "text,pattern",
-    [
-        ("[rig]\nfov_dg = 40\n", r"c\.toml: rig\.fov_dg: unknown key \(did you mean 'fov_deg'\?\)"),
-        ("[navigaton]\n", r"c\.toml: navigaton: unknown section \(did you mean 'navigation'\?\)"),
-        ("[policies.active]\ngama = 0.5\n", r"c\.toml: policies\.active\.gama: .*did you mean 'gamma'"),
-    ],
-)
-def test_unknown_keys(tmp_path, text, pattern):
-    with pytest.raises(ConfigError, match=pattern):
-        load_config(write(tmp_path, text))
+UNKNOWN_KEYS = [
+    ("[rig]\nfov_dg = 40\n", r"c\.toml: rig\.fov_dg: unknown key \(did you mean 'fov_deg'\?\)"),
+    ("[navigaton]\n", r"c\.toml: navigaton: unknown section \(did you mean 'navigation'\?\)"),
+    ("[policies.active]\ngama = 0.5\n", r"c\.toml: policies\.active\.gama: .*did you mean 'gamma'"),
+]
+WRONG_TYPES = [
+    ('[rig]\nrange_m = "far"\n', r"rig\.range_m: must be float, got 'far'"),
+    ("[study]\n", r"Cannot declare|not valid TOML"),  # a second [study] table is a TOML error
+    ("[navigation]\nspeed = true\n", r"navigation\.speed: must be float, got True"),
+    ("[policies.active]\nsamples = 2.5\n", r"policies\.active\.samples: must be int"),
+]
+OUT_OF_RANGE = [
+    ("[motion]\ncontrol_var = [0.01, -0.01]\n", r"motion\.control_var: variances must be > 0"),
+    ("[rig]\nstereo_var = [0.01]\n", r"rig\.stereo_var: must have 2 entries"),
+    ("[policies.active]\nsamples = 0\n", r"policies\.active\.samples: must be an integer >= 1"),
+    ("[rig]\nfov_deg = 400\n", r"rig\.fov_deg: must be in \(0, 360\]"),
+    ("[navigation]\nomega_max = 0\n", r"navigation\.omega_max: must be > 0"),
+]
 
 
-@pytest.mark.parametrize(
-    "text,pattern",
-    [
-        ('[rig]\nrange_m = "far"\n', r"rig\.range_m: must be float, got 'far'"),
-        ("[study]\n", r"Cannot declare|not valid TOML"),  # a second [study] table is a TOML error
-        ("[navigation]\nspeed = true\n", r"navigation\.speed: must be float, got True"),
-        ("[policies.active]\nsamples = 2.5\n", r"policies\.active\.samples: must be int"),
-    ],
-)
-def test_wrong_types(tmp_path, text, pattern):
-    with pytest.raises(ConfigError, match=pattern):
-        load_config(write(tmp_path, text))
-
-
-@pytest.mark.parametrize(
-    "text,pattern",
-    [
-        ("[motion]\ncontrol_var = [0.01, -0.01]\n", r"motion\.control_var: variances must be > 0"),
-        ("[rig]\nstereo_var = [0.01]\n", r"rig\.stereo_var: must have 2 entries"),
-        ("[policies.active]\nsamples = 0\n", r"policies\.active\.samples: must be an integer >= 1"),
-        ("[rig]\nfov_deg = 400\n", r"rig\.fov_deg: must be in \(0, 360\]"),
-        ("[navigation]\nomega_max = 0\n", r"navigation\.omega_max: must be > 0"),
-    ],
-)
-def test_out_of_range_values(tmp_path, text, pattern):
+@pytest.mark.parametrize("text,pattern", UNKNOWN_KEYS + WRONG_TYPES + OUT_OF_RANGE)
+def test_config_errors_name_file_and_key(tmp_path, text, pattern):
+    """Unknown keys (with a suggestion), wrong types and out-of-range values."""
     with pytest.raises(ConfigError, match=pattern):
         load_config(write(tmp_path, text))
 
