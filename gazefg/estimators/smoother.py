@@ -66,9 +66,9 @@ ODOMETRY_FLOOR_MIN_VAR = 1e-12
 
 def _isam2_params() -> gtsam.ISAM2Params:
     params = gtsam.ISAM2Params()
-    # Relinearise any variable that has moved 0.01 (m or rad) from its linearisation point (gtsam's
-    # default, 0.1, left a bearing-only test case at 10× its optimum's error), checking at every
-    # update (default: every 10th).
+    # Relinearise any variable that has moved 0.01 (m or rad) from its linearisation point, checking
+    # at every update (gtsam's defaults, 0.1 every 10th update, left the linearisation point of a
+    # bearing-only test case with 10× the graph error of the optimum, and its marginals with it).
     params.setRelinearizeThreshold(0.01)
     params.relinearizeSkip = 1
     # Reuse the slots of factors the fixed-lag smoother removed, so its factor list stays bounded too.
@@ -116,7 +116,8 @@ class _Graph:
         self.lag = lag
         self.smoother = gtsam.ISAM2(_isam2_params()) if lag is None else \
             gtsam.IncrementalFixedLagSmoother(float(lag), _isam2_params())
-        # The fixed-lag smoother cannot be copied: a clone replays its updates (see clone()).
+        # The fixed-lag smoother cannot be copied: a clone replays its updates (see clone()); the
+        # price is memory for every factor ever added (a few per step).
         self.history: list[tuple[gtsam.NonlinearFactorGraph, gtsam.Values, dict[int, float]]] = []
         self.users: weakref.WeakSet = weakref.WeakSet()
 
