@@ -134,3 +134,24 @@ def test_not_positive_definite_is_an_estimator_error():
     cov = np.ones((4, 4))
     with pytest.raises(EstimatorError, match="not positive definite"):
         joint_information_gains(means, cov, [0], RIG, 10, np.random.default_rng(0))
+
+
+def test_updating_in_robot_frame_equals_lifting_into_the_joint_state():
+    # The design choice of reward/joint.py: observations of robot-frame positions update the robot-
+    # frame joint Gaussian C = J Σ Jᵀ directly. Lifting them into the joint state instead
+    # (information Jᵀ Λ J on pose + world landmarks) and mapping back gives the same posterior.
+    from gazefg.estimators.joint import robot_frame_jacobian
+
+    rng = np.random.default_rng(9)
+    state = np.concatenate(([0.3, -0.2, 0.5], rng.uniform(-2, 3, 6)))
+    a = rng.normal(size=(9, 9))
+    sigma = a @ a.T * 0.05 + np.eye(9) * 0.01
+    _, jac = robot_frame_jacobian(state)
+    h = np.array([[0.3, -0.9]])  # a bearing-like rank-one block on landmark 0, stereo on landmark 2
+    lam = np.zeros((6, 6))
+    lam[0:2, 0:2] = h.T @ h / 0.05
+    lam[4:6, 4:6] = 3 * np.linalg.inv(np.diag([0.01, 0.02]))
+    lifted = jac @ np.linalg.inv(np.linalg.inv(sigma) + jac.T @ lam @ jac) @ jac.T
+    c = jac @ sigma @ jac.T
+    direct = np.linalg.inv(np.linalg.inv(c) + lam)
+    np.testing.assert_allclose(lifted, direct, rtol=1e-8, atol=1e-12)
