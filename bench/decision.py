@@ -5,29 +5,34 @@ belief, score all modes for both landmarks, add up the reward — and, in the sa
 same load, a straightforward decision that loops over every draw with a fresh filterpy EKF per
 hypothetical update (``gazefg.testing.reference_kl_samples``, the loop the vectorised reward is
 tested against). It also times a whole replication study (``gazefg study studies/paper.toml``).
-Medians are reported; the machine is shared, so the ratios are the robust figures.
+Per-call figures are medians of this thread's CPU time with one BLAS thread (wall clock on a
+shared machine mostly measures the other users); the ratios are measured in the same run. The study
+is timed by wall clock, as a user waits for it.
 
     python bench/decision.py [--json FILE] [--no-study]
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import statistics
-import tempfile
-import time
-from pathlib import Path
 
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: CPU time = this thread's work
 
-from gazefg import Control
-from gazefg.config import load_config
-from gazefg.policy import Decision, make_policy
-from gazefg.reward import RewardWeights, total_reward
-from gazefg.study import run_study
-from gazefg.testing import reference_kl_samples
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from gazefg import Control  # noqa: E402
+from gazefg.config import load_config  # noqa: E402
+from gazefg.policy import Decision, make_policy  # noqa: E402
+from gazefg.reward import RewardWeights, total_reward  # noqa: E402
+from gazefg.study import run_study  # noqa: E402
+from gazefg.testing import reference_kl_samples  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CONTROL = Control(0.1, 0.05)
@@ -46,11 +51,12 @@ def straightforward_choose(belief, rig, samples, rng, weights, dt=1.0, current=0
 
 
 def median_us(fn, repeats: int) -> float:
+    """Median CPU time of one call, µs."""
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(time.thread_time() - t0)
     return 1e6 * statistics.median(times)
 
 
@@ -65,7 +71,7 @@ def main() -> None:
     belief = config.make_belief(config.scenario("prior-off"), "ekf")
     weights = RewardWeights()
     results: dict = {"decision": {}, "cpu_count": os.cpu_count(), "load_average": os.getloadavg()[0]}
-    print(f"{'K':>5} {'vectorised [µs]':>16} {'straightforward [µs]':>21} {'ratio':>7}")
+    print(f"one decision, CPU time: {'K':>5} {'vectorised [µs]':>16} {'straightforward [µs]':>21} {'ratio':>7}")
     for k, (fast_n, slow_n) in REPEATS.items():
         policy = make_policy("active", rig, samples=k)
         policy.reset(np.random.default_rng(0), "a")
@@ -76,7 +82,7 @@ def main() -> None:
             slow.append(median_us(lambda: straightforward_choose(belief, rig, k, rng, weights), slow_n // 3 + 1))
         f, s = statistics.median(fast), statistics.median(slow)
         results["decision"][str(k)] = {"vectorised_us": f, "straightforward_us": s, "ratio": s / f}
-        print(f"{k:>5} {f:>16.1f} {s:>21.1f} {s / f:>6.0f}×")
+        print(f"{'':24}{k:>5} {f:>16.1f} {s:>21.1f} {s / f:>6.0f}×")
 
     if not args.no_study:
         times = []

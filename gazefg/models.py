@@ -6,6 +6,8 @@ samples, ...) broadcast. Controls are scalars ``v`` (m/s) and ``omega`` (rad/s) 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -38,7 +40,15 @@ def displacement(v: float, omega: float, dt: float) -> tuple[float, float, float
     offset seen from the rotated frame (SPEC.md).
     """
     dth = omega * dt
-    return v * dt * np.cos(dth), -v * dt * np.sin(dth), dth
+    c, s = _cos_sin(dth)
+    return v * dt * c, -v * dt * s, dth
+
+
+def _cos_sin(angle_rad):
+    """cos and sin; plain floats for a scalar (numpy's scalar path costs ~1 µs a call here)."""
+    if isinstance(angle_rad, (float, int)):
+        return math.cos(angle_rad), math.sin(angle_rad)
+    return np.cos(angle_rad), np.sin(angle_rad)
 
 
 def transition(points: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:
@@ -52,9 +62,9 @@ def transition(points: np.ndarray, v: float, omega: float, dt: float) -> np.ndar
     """
     points = np.asarray(points, dtype=float)
     dx, dy, dth = displacement(v, omega, dt)
-    c, s = np.cos(dth), np.sin(dth)
+    c, s = _cos_sin(dth)
     x, y = points[..., 0], points[..., 1]
-    out = np.empty(np.broadcast_shapes(points.shape, np.shape(c) + (2,)))
+    out = np.empty(points.shape if isinstance(c, float) else np.broadcast_shapes(points.shape, np.shape(c) + (2,)))
     out[..., 0] = c * x + s * y - dx
     out[..., 1] = -s * x + c * y - dy
     return out
@@ -67,8 +77,7 @@ def transition_jacobians(points: np.ndarray, v: float, omega: float, dt: float) 
         ``F_s`` shape (2, 2) (the same for every point: ``R(−Δθ)``) and ``F_u`` shape (..., 2, 2).
     """
     points = np.asarray(points, dtype=float)
-    dth = omega * dt
-    c, s = np.cos(dth), np.sin(dth)
+    c, s = _cos_sin(omega * dt)
     F_s = np.array([[c, s], [-s, c]])
     x, y = points[..., 0], points[..., 1]
     F_u = np.empty(points.shape + (2,))

@@ -92,16 +92,19 @@ class ActivePolicy(_PolicyBase):
         self.dt = float(dt)
         self.samples = int(samples)
         self.weights = RewardWeights(gamma, xi, zeta)
+        # row i: which modes differ from mode i; the last row (no previous mode): none
+        m = len(rig.mode_names)
+        self._changed = np.vstack((~np.eye(m, dtype=bool), np.zeros(m, dtype=bool)))
 
     def choose(self, belief: Belief, control: Control, current: int) -> Decision:
+        n_landmarks = len(belief.landmarks()[0])  # the live belief: reading the copy would settle it
         predicted = belief.copy()
         predicted.predict(control, self.dt)
-        n_landmarks = len(predicted.landmarks()[0])
         targets = [current] if current + 1 >= n_landmarks else [current, current + 1]
         gains = predicted.information_gains(targets, self.rig, self.samples, self.rng)
         gain_next = gains[1] if len(targets) == 2 else np.zeros(len(self.rig.mode_names))
         names = self.rig.mode_names
-        changed = np.array([self.previous is not None and m != self.previous for m in names])
+        changed = self._changed[names.index(self.previous)] if self.previous is not None else self._changed[-1]
         scores = total_reward(gains[0], gain_next, changed, self.weights)
         best = int(np.argmax(scores))  # the first maximum: ties go to the earliest mode
         return self._decided(

@@ -80,6 +80,7 @@ class Rig:
         # Cones are tested as d·u_gaze ≥ ‖d‖·cos(α/2): the same as |wrap(atan2(d) − gaze)| ≤ α/2 for
         # α ≤ 360°, without an arctan2 and a modulo per point, camera and mode.
         object.__setattr__(self, "_offsets", np.array([c.offset_m for c in self.cameras], dtype=float))
+        object.__setattr__(self, "_offset", bool(np.any(self._offsets)))
         object.__setattr__(self, "_cos_half", np.cos(np.array([c.fov_rad / 2.0 for c in self.cameras])))
         object.__setattr__(self, "_range", np.array([c.range_m for c in self.cameras]))
         object.__setattr__(self, "_cos_gaze", np.cos(self._gazes))
@@ -141,8 +142,8 @@ class Rig:
         return self._inside(np.asarray(points, dtype=float), self._cos_gaze, self._sin_gaze)
 
     def _inside(self, points: np.ndarray, cos_gaze: np.ndarray, sin_gaze: np.ndarray) -> np.ndarray:
-        dx = points[..., 0, None] - self._offsets[:, 0]  # (..., C)
-        dy = points[..., 1, None] - self._offsets[:, 1]
+        dx = points[..., 0, None] - self._offsets[:, 0] if self._offset else points[..., 0, None]  # (..., C)
+        dy = points[..., 1, None] - self._offsets[:, 1] if self._offset else points[..., 1, None]
         r = np.sqrt(dx * dx + dy * dy)
         return (dx * cos_gaze + dy * sin_gaze >= r * self._cos_half) & (r <= self._range)
 

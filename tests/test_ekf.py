@@ -61,6 +61,34 @@ def test_copy_is_independent_and_empty_update_is_a_no_op():
     np.testing.assert_array_equal(b.landmarks()[1], before[1])
 
 
+def test_what_if_moments_equal_filterpys_prediction():
+    """The policy scores modes on a copy just predicted: the predicted moments it reads for a few
+    landmarks equal what filterpy's predict gives once the prediction is applied."""
+    b = ekf()
+    b.update([Observation(0, "stereo", np.array([2.1, 0.1]), np.eye(2) * 0.01, (0, 1))])
+    what_if = b.copy()
+    what_if.predict(Control(0.1, 0.4), 1.0)
+    m, c = what_if.moments([1, 0])
+    settled = what_if.landmarks()  # applies filterpy's predict
+    np.testing.assert_allclose(m, settled[0][[1, 0]], atol=1e-14)
+    np.testing.assert_allclose(c, settled[1][[1, 0]], atol=1e-14)
+    np.testing.assert_allclose(b.landmarks()[0][1], MEANS[1])  # the original did not move
+
+
+def test_copies_share_nothing_observable():
+    b = ekf()
+    c = b.copy()
+    d = c.copy()
+    c.update([Observation(0, "stereo", np.array([2.5, 0.5]), np.eye(2) * 0.01, (0, 1))])
+    d.predict(Control(0.3, 0.0), 1.0)
+    d.update([Observation(1, "stereo", np.array([-1.2, 1.0]), np.eye(2) * 0.01, (0, 1))])
+    np.testing.assert_array_equal(b.landmarks()[0], MEANS)
+    np.testing.assert_array_equal(b.landmarks()[1], COVS)
+    assert not np.allclose(c.landmarks()[0][0], d.landmarks()[0][0])
+    b.predict(Control(0.1, 0.0), 1.0)
+    np.testing.assert_allclose(c.landmarks()[0][1], MEANS[1])  # c never predicted
+
+
 def test_stopped_robot_keeps_its_belief():
     b = ekf()
     b.predict(Control(0.0, 0.0), 1.0)

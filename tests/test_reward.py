@@ -24,6 +24,17 @@ def test_two_by_two_closed_forms_match_numpy():
     assert np.isnan(gaussian.logdet(np.array([[1.0, 2.0], [2.0, 1.0]])))
 
 
+def test_closed_form_information_update_kl_matches_the_general_path():
+    info = np.array([[[[0.0, 0.0], [0.0, 0.0]], [[40.0, -3.0], [-3.0, 25.0]], [[4.0, 2.0], [2.0, 1.0]]]] * 3)
+    got = gaussian.information_update_kl_2d(SPD, info)
+    post = np.linalg.inv(np.linalg.inv(SPD)[:, None] + info)
+    const, p_inv = gaussian.kl_shift_terms(post, SPD[:, None])
+    np.testing.assert_allclose(got[..., 0], const, atol=1e-12)
+    B = post @ p_inv @ post
+    np.testing.assert_allclose(got[..., 1:], np.stack((B[..., 0, 0], B[..., 0, 1], B[..., 1, 1]), -1), rtol=1e-12)
+    np.testing.assert_allclose(got[:, 0, 0], 0.0, atol=1e-12)  # no information: no divergence
+
+
 def test_linear_update_matches_filterpy_kalman_filter():
     kf = KalmanFilter(dim_x=2, dim_z=1)
     kf.x, kf.P = np.array([1.0, 2.0]), SPD[0].copy()

@@ -45,41 +45,74 @@ def _angle_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class EkfBelief(BeliefBase):
     """Independent EKFs, one per landmark, in the current robot frame (the paper, SPEC.md).
 
+    What-ifs are cheap, because the policy copies and predicts the belief at every step to score the
+    modes: a copy shares the filters until one of the two changes them (copy on write), and a
+    prediction is applied to the filters — by filterpy's own ``predict`` — only when the belief is
+    next read or updated. Scoring modes on a copy just predicted reads the predicted moments of the
+    landmarks it scores, computed with the same equations for those landmarks alone.
+
     Args:
         prior_means: landmark means at the start, robot frame, shape (N, 2), m.
         prior_covs: their covariances, shape (N, 2, 2), m².
         control_cov: control noise covariance Q = diag(σv², σω²), shape (2, 2), (m/s)² and (rad/s)².
-
-    Attributes:
-        filters: the N filterpy ``ExtendedKalmanFilter`` objects (``x`` (2,), ``P`` (2, 2)).
     """
 
     def __init__(self, prior_means: np.ndarray, prior_covs: np.ndarray, control_cov: np.ndarray = np.diag([0.01, 0.01])):
         means, covs = as_prior(prior_means, prior_covs)
         self.control_cov = np.array(control_cov, dtype=float).reshape(2, 2)
-        self.filters: list[_LandmarkFilter] = []
+        self._filters: list[_LandmarkFilter] = []
         for m, c in zip(means, covs):
             kf = _LandmarkFilter(dim_x=2, dim_z=2)
             kf.x, kf.P = m, c  # 1-D x keeps filterpy's residuals 1-D (notes/estimators.md)
-            self.filters.append(kf)
+            self._filters.append(kf)
+        self._shared = False  # the filter objects may also belong to a copy: clone before writing
+        self._pending: tuple[float, float, float] | None = None  # (v, ω, dt) not yet applied
 
-    # --- the live belief -------------------------------------------------------------------------
-    def predict(self, control: Control, dt: float) -> None:
-        v, omega = control
-        means = np.array([kf.x for kf in self.filters])
-        F_s, F_u = transition_jacobians(means, v, omega, dt)
-        Q = F_u @ effective_control_cov(v, omega, self.control_cov) @ np.swapaxes(F_u, -1, -2)
-        for kf, Q_j, x_next in zip(self.filters, Q, transition(means, v, omega, dt)):
+    @property
+    def filters(self) -> list[_LandmarkFilter]:
+        """The N filterpy ``ExtendedKalmanFilter`` objects (``x`` (2,), ``P`` (2, 2)), up to date."""
+        self._settle()
+        return self._filters
+
+    def _own(self) -> None:
+        if self._shared:
+            self._filters = [_clone(kf) for kf in self._filters]
+            self._shared = False
+
+    def _settle(self) -> None:
+        """Apply the pending prediction to every filter, with filterpy's ``predict``."""
+        if self._pending is None:
+            return
+        self._own()
+        v, omega, dt = self._pending
+        self._pending = None
+        means = np.array([kf.x for kf in self._filters])
+        F_s, F_u, Q = self._prediction_terms(means, v, omega, dt)
+        for kf, Q_j, x_next in zip(self._filters, Q, transition(means, v, omega, dt)):
             kf.F, kf.Q = F_s, Q_j
             kf.predict(u=x_next)
 
+    def _prediction_terms(self, means: np.ndarray, v: float, omega: float, dt: float):
+        F_s, F_u = transition_jacobians(means, v, omega, dt)
+        Q = F_u @ effective_control_cov(v, omega, self.control_cov) @ np.swapaxes(F_u, -1, -2)
+        return F_s, F_u, Q
+
+    # --- the live belief -------------------------------------------------------------------------
+    def predict(self, control: Control, dt: float) -> None:
+        self._settle()  # at most one prediction waits
+        self._pending = (float(control.v), float(control.omega), float(dt))
+
     def update(self, observations: Sequence[Observation]) -> None:
+        if not observations:
+            return
+        self._settle()
+        self._own()
         for obs in observations:
-            if not 0 <= obs.landmark < len(self.filters):
+            if not 0 <= obs.landmark < len(self._filters):
                 raise EstimatorError(
-                    f"observation of landmark index {obs.landmark}, but the belief tracks {len(self.filters)}"
+                    f"observation of landmark index {obs.landmark}, but the belief tracks {len(self._filters)}"
                 )
-            kf = self.filters[obs.landmark]
+            kf = self._filters[obs.landmark]
             if obs.kind == "stereo":
                 kf.update(obs.value, lambda x: _EYE2, lambda x: x, R=obs.noise)
             else:
@@ -98,24 +131,35 @@ class EkfBelief(BeliefBase):
                 )
 
     def landmarks(self) -> tuple[np.ndarray, np.ndarray]:
-        return np.array([kf.x for kf in self.filters]), np.array([kf.P for kf in self.filters])
+        filters = self.filters
+        return np.array([kf.x for kf in filters]), np.array([kf.P for kf in filters])
 
     def entropy(self) -> float:
         return float(np.sum(gaussian_entropy(np.array([kf.P for kf in self.filters]))))
 
     # --- what-ifs --------------------------------------------------------------------------------
+    def moments(self, landmarks: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Means (L, 2) and covariances (L, 2, 2) of some landmarks, a pending prediction included,
+        without touching the filters: ``x⁺ = f(x, û)``, ``P⁺ = F_s P F_sᵀ + F_u Q F_uᵀ``."""
+        chosen = [self._filters[j] for j in landmarks]
+        means = np.array([kf.x for kf in chosen])
+        covs = np.array([kf.P for kf in chosen])
+        if self._pending is None:
+            return means, covs
+        v, omega, dt = self._pending
+        F_s, _, Q = self._prediction_terms(means, v, omega, dt)
+        return transition(means, v, omega, dt), F_s @ covs @ F_s.T + Q
+
     def information_gains(
         self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
     ) -> np.ndarray:
-        chosen = [self.filters[j] for j in landmarks]
-        means = np.array([kf.x for kf in chosen])
-        covs = np.array([kf.P for kf in chosen])
+        means, covs = self.moments(landmarks)
         return landmark_information_gains(means, covs, rig, samples, rng)
 
     def copy(self) -> EkfBelief:
-        # filterpy rebinds x, P and its bookkeeping arrays on every predict/update and never writes
-        # into them (nor does this class), so shallow copies of the filters are independent and ~10x
-        # cheaper than deepcopy; tests/test_ekf.py checks the independence.
+        # Both keep the filter objects until one writes: _own() clones them then. filterpy rebinds
+        # x, P and its bookkeeping arrays on every predict/update and never writes into them, so
+        # shallow clones of the filters are independent (tests/test_ekf.py checks it).
         new = _copy.copy(self)
-        new.filters = [_clone(kf) for kf in self.filters]
+        new._shared = self._shared = True
         return new

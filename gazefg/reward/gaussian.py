@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["inv", "logdet", "cholesky", "linear_update", "kl_divergence", "kl_shift_terms", "kl_of_shift"]
+__all__ = ["inv", "logdet", "cholesky", "linear_update", "kl_divergence", "kl_shift_terms", "kl_of_shift",
+           "information_update_kl_2d"]
 
 
 def inv(A: np.ndarray) -> np.ndarray:
@@ -97,3 +98,31 @@ def kl_of_shift(const: np.ndarray, p_inv: np.ndarray, shift: np.ndarray) -> np.n
     """``const + ½·δᵀ Σp⁻¹ δ`` for mean shifts ``δ`` (..., d); ``const`` and ``p_inv`` broadcast."""
     shift = np.asarray(shift, dtype=float)
     return const + 0.5 * np.sum((shift[..., None, :] @ p_inv)[..., 0, :] * shift, axis=-1)
+
+
+def information_update_kl_2d(cov: np.ndarray, info: np.ndarray) -> np.ndarray:
+    """KL terms of 2-D Gaussian priors updated in information form, in closed form.
+
+    For each prior Σ (..., 2, 2) and added information Λ (..., V, 2, 2): the posterior
+    ``Σ_post = (Σ⁻¹ + Λ)⁻¹``, the mean-free part ``c`` of KL(post ‖ prior) (:func:`kl_shift_terms`)
+    and ``B = Σ_post Σ⁻¹ Σ_post``, so that a draw whose information vector is η (the posterior mean
+    moves by ``Σ_post η``) has ``KL = c + ½·ηᵀ B η``. Written on the three entries of symmetric
+    2 × 2 matrices: the reward calls this on a handful of matrices, where numpy's per-call overhead
+    is the whole cost.
+
+    Returns:
+        shape (..., V, 4): ``c, B₀₀, B₀₁, B₁₁``.
+    """
+    pa, pb, pc = (np.asarray(cov, dtype=float)[..., None, i, j] for i, j in ((0, 0), (0, 1), (1, 1)))
+    det_p = pa * pc - pb * pb
+    ia, ib, ic = pc / det_p, -pb / det_p, pa / det_p  # Σ⁻¹
+    qa, qb, qc = ia + info[..., 0, 0], ib + info[..., 0, 1], ic + info[..., 1, 1]  # Σ_post⁻¹
+    det_q = qa * qc - qb * qb
+    sa, sb, sc = qc / det_q, -qb / det_q, qa / det_q  # Σ_post
+    ta, tb, tc, td = sa * ia + sb * ib, sa * ib + sb * ic, sb * ia + sc * ib, sb * ib + sc * ic  # Σ_post Σ⁻¹
+    out = np.empty(np.shape(sa) + (4,))
+    out[..., 0] = 0.5 * (ia * sa + 2.0 * ib * sb + ic * sc - 2.0 + np.log(det_p * det_q))
+    out[..., 1] = ta * sa + tb * sb
+    out[..., 2] = ta * sb + tb * sc
+    out[..., 3] = tc * sb + td * sc
+    return out

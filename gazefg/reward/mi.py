@@ -27,7 +27,7 @@ import numpy as np
 
 from ..models import wrap_angle
 from ..rig import Rig
-from .gaussian import cholesky, inv, kl_shift_terms
+from .gaussian import cholesky, information_update_kl_2d
 
 __all__ = ["HypotheticalObservations", "hypothetical_observations", "draw_positions", "landmark_kl_samples",
            "landmark_information_gains"]
@@ -142,7 +142,7 @@ def hypothetical_observations(
     info = np.zeros((L, 1 + U + len(const.pair_counts), 2, 2))
     info[:, 1 : 1 + U] = inv_var * h[..., :, None] * h[..., None, :]
     info[:, 1 + U :] = const.stereo_info
-    origin = const.origin_of[column]  # (L, K, M)
+    origin = const.origin_of[column] if U > 1 else 0  # (L, K, M): each draw's bearing origin
     ox, oy = const.origins[origin, 0], const.origins[origin, 1]
     innovation = wrap_angle(np.arctan2(y - oy, x - ox) + np.sqrt(rig.bearing_var) * rng.standard_normal((L, K, M))
                             - np.arctan2(dy, dx)[lane, origin])
@@ -183,13 +183,8 @@ def landmark_kl_samples(
     covs = np.asarray(covs, dtype=float)
     draws = draw_positions(means, covs, len(rig.mode_names), samples, rng)
     hyp = hypothetical_observations(rig, means, draws, rng)
-    prior_info = inv(covs)[:, None]  # (L, 1, 2, 2)
-    post = inv(prior_info + hyp.info_matrix)  # (L, 1 + V, 2, 2); column 0: the prior itself
-    const, _ = kl_shift_terms(post, covs[:, None], prior_info)
-    B = post @ prior_info @ post
-    table = np.empty(const.shape + (4,))  # (L, 1 + V, 4): what a draw of each column needs
-    table[..., 0], table[..., 1], table[..., 2], table[..., 3] = const, B[..., 0, 0], B[..., 0, 1], B[..., 1, 1]
-    g = table[np.arange(len(means))[:, None, None], hyp.column]  # (L, K, M, 4)
+    table = information_update_kl_2d(covs, hyp.info_matrix)  # (L, 1 + V, 4): c, B₀₀, B₀₁, B₁₁
+    g = table[np.arange(len(means))[:, None, None], hyp.column]  # (L, K, M, 4); column 0 gives 0
     ex, ey = hyp.info_vector[..., 0], hyp.info_vector[..., 1]
     return g[..., 0] + 0.5 * (g[..., 1] * ex * ex + 2.0 * g[..., 2] * ex * ey + g[..., 3] * ey * ey)
 
