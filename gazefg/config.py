@@ -203,7 +203,9 @@ class StudyConfig:
 def _type_name(hint) -> str:
     origin = typing.get_origin(hint)
     if origin is None:
-        return getattr(hint, "__name__", str(hint))
+        return "nothing" if hint is type(None) else getattr(hint, "__name__", str(hint))
+    if origin is typing.Union or origin is types.UnionType:
+        return " or ".join(_type_name(a) for a in typing.get_args(hint))
     args = ", ".join(_type_name(a) for a in typing.get_args(hint))
     return f"{origin.__name__}[{args}]"
 
