@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
-EXTRAS ?= test
+EXTRAS ?= test,hw
 
 .PHONY: demo test bench study clean
 

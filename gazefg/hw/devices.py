@@ -1,0 +1,118 @@
+"""The three device roles of the robot, each a small protocol, and the values they exchange.
+
+Backends are chosen by name in the robot config: cameras (``genicam``, ``opencv``, ``replay``),
+pan servos (``dynamixel``), base (``rosbridge``). Units: rad, m, s; times are host clocks —
+``time.time()`` for stamps that go into logs, ``time.monotonic()`` for deadlines.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from ..types import Control
+
+__all__ = ["Frame", "Cameras", "PanCommand", "PanReading", "PanServos", "OdomSample", "Base"]
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One image from one camera.
+
+    Attributes:
+        camera: index of the camera in the rig's order.
+        image: pixels, (H, W) uint8 grey or (H, W, 3) uint8 BGR.
+        frame_id: the camera's own frame counter (or a sequence number where it has none).
+        stamp_s: host time at which the frame arrived, s since the epoch.
+    """
+
+    camera: int
+    image: np.ndarray
+    frame_id: int
+    stamp_s: float
+
+
+@runtime_checkable
+class Cameras(Protocol):
+    """The robot's cameras, grabbed together."""
+
+    names: tuple[str, ...]
+
+    def grab(self, timeout_s: float) -> list[Frame | None]:
+        """One frame per camera, taken as close together as the backend allows; ``None`` for a camera
+        whose frame did not arrive within ``timeout_s``."""
+
+    def close(self) -> None:
+        """Stop acquisition and release the devices."""
+
+
+@dataclass(frozen=True, eq=False)
+class PanCommand:
+    """Goals sent to the pans: ``goal_rad`` (C,), rad, after clamping; ``clamped`` (C,) marks those
+    the gaze range cut."""
+
+    goal_rad: np.ndarray
+    clamped: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class PanReading:
+    """Measured pans: ``positions_rad`` (C,) and the current ``goal_rad`` (C,), rad; ``moving`` (C,)."""
+
+    positions_rad: np.ndarray
+    goal_rad: np.ndarray
+    moving: np.ndarray
+
+
+@runtime_checkable
+class PanServos(Protocol):
+    """The cameras' pan mounts, in the rig's camera order."""
+
+    gaze_min_rad: float
+    gaze_max_rad: float
+
+    def command(self, gaze_rad: np.ndarray) -> PanCommand:
+        """Send goal angles (C,), rad, clamped to the gaze range, all at once."""
+
+    def read(self) -> PanReading:
+        """Present positions; a fault (no answer, hardware error) is a DeviceError naming the servo."""
+
+    def wait_settled(self, timeout_s: float | None = None) -> tuple[PanReading, bool]:
+        """Poll until every pan is within tolerance of its goal or ``timeout_s`` passes; the last reading
+        and whether it settled."""
+
+    def close(self) -> None:
+        """Release the servos."""
+
+
+@dataclass(frozen=True)
+class OdomSample:
+    """The base's odometry: pose ``(x, y, θ)`` in its odom frame (m, rad), and ``received_s``, the host
+    monotonic time it arrived."""
+
+    pose: tuple[float, float, float]
+    received_s: float
+
+
+@runtime_checkable
+class Base(Protocol):
+    """The differential-drive base."""
+
+    def drive(self, control: Control, until_s: float) -> None:
+        """Command ``control`` until the monotonic time ``until_s``; if no new command arrives by then,
+        the base is sent zero velocity (the watchdog)."""
+
+    def stop(self) -> None:
+        """Send zero velocity now."""
+
+    def odometry(self) -> OdomSample | None:
+        """The latest odometry, or ``None`` if none has arrived yet."""
+
+    @property
+    def connected(self) -> bool:
+        """Whether commands can reach the base now."""
+
+    def close(self) -> None:
+        """Stop the base and disconnect."""

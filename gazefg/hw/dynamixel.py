@@ -1,0 +1,219 @@
+"""Pan servos: ROBOTIS Dynamixel X-series (XL430-W250, XM430-W350) on Protocol 2.0, via dynamixel-sdk.
+
+One servo per camera. At start: ping every id, clear torque, set position mode and the position
+limits of the configured gaze range, enable torque. Each step: all goals in one sync write, then
+present positions (with each servo's hardware-error byte) in one sync read until settled.
+
+Angles: the gaze of camera j is ``θ_j = (units − 2048)·2π/4096 − offset_j`` (rad, counter-clockwise
+from the robot's x axis); ``offset_j`` is the calibrated shaft angle at which the camera looks
+straight ahead (``gazefg calibrate-pan``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigError, DeviceError
+from .devices import PanCommand, PanReading
+
+__all__ = ["ADDR", "UNITS_PER_TURN", "CENTER_UNITS", "DynamixelPans", "hardware_error_text"]
+
+UNITS_PER_TURN = 4096
+CENTER_UNITS = 2048  # 0 rad
+
+
+@dataclass(frozen=True)
+class _ControlTable:
+    """Addresses in the XL430-W250 / XM430-W350 control table (e-manual), bytes from 0."""
+
+    operating_mode: int = 11  # 1 B; 3 = position control
+    max_position_limit: int = 48  # 4 B
+    min_position_limit: int = 52  # 4 B
+    torque_enable: int = 64  # 1 B
+    hardware_error: int = 70  # 1 B, bit field
+    goal_position: int = 116  # 4 B
+    moving: int = 122  # 1 B
+    present_position: int = 132  # 4 B
+
+
+ADDR = _ControlTable()
+_POSITION_MODE = 3
+# One sync read covers hardware error (70) … present position (132..135): one bus transaction a poll.
+_BLOCK_START, _BLOCK_LEN = ADDR.hardware_error, ADDR.present_position + 4 - ADDR.hardware_error
+
+_HARDWARE_ERROR_BITS = {
+    0: "input voltage out of range",
+    2: "overheating",
+    3: "motor encoder fault",
+    4: "electrical shock",
+    5: "overload",
+}
+
+
+def hardware_error_text(bits: int) -> str:
+    """The hardware-error status byte (address 70) in words."""
+    words = [text for bit, text in _HARDWARE_ERROR_BITS.items() if bits & (1 << bit)]
+    return ", ".join(words) or f"status 0x{bits:02x}"
+
+
+class DynamixelPans:
+    """The pan mounts of the cameras, one Dynamixel each, in the order of the rig's cameras.
+
+    Args:
+        port: serial device of the bus adapter (``/dev/ttyUSB0``; a pty in tests).
+        ids: servo id of each camera's mount, (C,).
+        offsets_rad: calibrated shaft angle at zero gaze of each servo, (C,), rad.
+        gaze_min_rad, gaze_max_rad: gaze range; commands outside are clamped, and the servos'
+            own position limits are set to it as a second guard.
+        baudrate: bus speed, bit/s.
+        tolerance_rad: a pan is settled when within this of its goal.
+        settle_timeout_s: default bound on :meth:`wait_settled`.
+    """
+
+    def __init__(self, port: str, ids: Sequence[int], offsets_rad: Sequence[float] | None = None,
+                 gaze_min_rad: float = -np.pi / 2, gaze_max_rad: float = np.pi / 2, baudrate: int = 1_000_000,
+                 tolerance_rad: float = np.deg2rad(1.0), settle_timeout_s: float = 0.5):
+        import dynamixel_sdk as sdk  # the [hw] extra
+
+        self._sdk = sdk
+        self.port_name = str(port)
+        self.ids = tuple(int(i) for i in ids)
+        self.offsets_rad = np.zeros(len(self.ids)) if offsets_rad is None else np.asarray(offsets_rad, dtype=float)
+        if len(set(self.ids)) != len(self.ids) or self.offsets_rad.shape != (len(self.ids),):
+            raise ConfigError(f"servo ids must be unique, one offset each; got ids {list(self.ids)}", key="servos")
+        if not gaze_min_rad < gaze_max_rad:
+            raise ConfigError("gaze_min_deg must be below gaze_max_deg", key="servos")
+        self.gaze_min_rad, self.gaze_max_rad = float(gaze_min_rad), float(gaze_max_rad)
+        self.tolerance_rad = float(tolerance_rad)
+        self.settle_timeout_s = float(settle_timeout_s)
+        self._goal_rad = np.zeros(len(self.ids))
+        self._port = sdk.PortHandler(self.port_name)
+        self._packets = sdk.PacketHandler(2.0)
+        try:
+            opened = self._port.openPort()
+        except Exception as exc:  # pyserial raises SerialException (an OSError) for a missing device
+            raise DeviceError(f"pan servos on {self.port_name}: cannot open the port ({exc})") from None
+        if not opened or not self._port.setBaudRate(int(baudrate)):
+            raise DeviceError(f"pan servos on {self.port_name}: cannot open at {baudrate} bit/s")
+        try:
+            self._setup()
+        except BaseException:
+            self._port.closePort()
+            raise
+        self._sync_write = sdk.GroupSyncWrite(self._port, self._packets, ADDR.goal_position, 4)
+        self._sync_read = sdk.GroupSyncRead(self._port, self._packets, _BLOCK_START, _BLOCK_LEN)
+        for dxl_id in self.ids:
+            self._sync_read.addParam(dxl_id)
+
+    # --- conversions -------------------------------------------------------------------------------
+    def to_units(self, gaze_rad: np.ndarray) -> np.ndarray:
+        """Goal position units (C,) of gaze angles (C,), rad."""
+        shaft = np.asarray(gaze_rad, dtype=float) + self.offsets_rad
+        return np.rint(CENTER_UNITS + shaft * UNITS_PER_TURN / (2 * np.pi)).astype(int)
+
+    def to_gaze(self, units: np.ndarray) -> np.ndarray:
+        """Gaze angles (C,), rad, of present position units (C,)."""
+        return (np.asarray(units, dtype=float) - CENTER_UNITS) * 2 * np.pi / UNITS_PER_TURN - self.offsets_rad
+
+    # --- the PanServos protocol ----------------------------------------------------------------------
+    def command(self, gaze_rad: np.ndarray) -> PanCommand:
+        wanted = np.asarray(gaze_rad, dtype=float)
+        goal = np.clip(wanted, self.gaze_min_rad, self.gaze_max_rad)
+        self._sync_write.clearParam()
+        for dxl_id, units in zip(self.ids, self.to_units(goal)):
+            self._sync_write.addParam(dxl_id, int(units).to_bytes(4, "little", signed=True))
+        result = self._sync_write.txPacket()
+        if result != self._sdk.COMM_SUCCESS:
+            raise DeviceError(f"pan servos on {self.port_name}: goal sync write failed "
+                              f"({self._packets.getTxRxResult(result)})")
+        self._goal_rad = goal
+        return PanCommand(goal_rad=goal, clamped=~np.isclose(goal, wanted))
+
+    def read(self) -> PanReading:
+        result = self._sync_read.txRxPacket()
+        if result != self._sdk.COMM_SUCCESS:
+            self._name_the_silent_servo(result)
+        units, moving = [], []
+        for dxl_id in self.ids:
+            get = self._sync_read.getData
+            error = get(dxl_id, ADDR.hardware_error, 1)
+            if error:
+                raise DeviceError(f"pan servo id {dxl_id} on {self.port_name}: hardware error "
+                                  f"({hardware_error_text(error)}); torque is off until it is rebooted")
+            position = get(dxl_id, ADDR.present_position, 4)
+            units.append(position - (1 << 32) if position >= 1 << 31 else position)
+            moving.append(bool(get(dxl_id, ADDR.moving, 1)))
+        return PanReading(positions_rad=self.to_gaze(np.array(units)), goal_rad=self._goal_rad.copy(),
+                          moving=np.array(moving))
+
+    def wait_settled(self, timeout_s: float | None = None) -> tuple[PanReading, bool]:
+        deadline = time.monotonic() + (self.settle_timeout_s if timeout_s is None else timeout_s)
+        while True:
+            reading = self.read()
+            if np.all(np.abs(reading.positions_rad - reading.goal_rad) <= self.tolerance_rad):
+                return reading, True
+            if time.monotonic() >= deadline:
+                return reading, False
+            time.sleep(0.005)
+
+    def close(self) -> None:
+        """Torque off (the mounts go limp, nothing is driven against a stuck camera) and release the port."""
+        try:
+            for dxl_id in self.ids:
+                self._packets.write1ByteTxRx(self._port, dxl_id, ADDR.torque_enable, 0)
+        finally:
+            self._port.closePort()
+
+    # --- internals -----------------------------------------------------------------------------------
+    def _setup(self) -> None:
+        for dxl_id in self.ids:
+            model, result, error = self._packets.ping(self._port, dxl_id)
+            if result != self._sdk.COMM_SUCCESS:
+                raise DeviceError(f"pan servo id {dxl_id} on {self.port_name}: no answer to ping "
+                                  f"({self._packets.getTxRxResult(result)}); check id, cable, power and baud rate")
+            bits = self._read(dxl_id, ADDR.hardware_error, 1)
+            if bits:
+                raise DeviceError(f"pan servo id {dxl_id} on {self.port_name}: hardware error "
+                                  f"({hardware_error_text(bits)}); power-cycle or reboot it")
+        low, high = self.to_units(np.full(len(self.ids), self.gaze_min_rad)), self.to_units(
+            np.full(len(self.ids), self.gaze_max_rad))
+        for k, dxl_id in enumerate(self.ids):
+            # EEPROM (mode, limits) is writable only with torque off.
+            self._write(dxl_id, ADDR.torque_enable, 0, 1)
+            self._write(dxl_id, ADDR.operating_mode, _POSITION_MODE, 1)
+            self._write(dxl_id, ADDR.max_position_limit, int(high[k]), 4)
+            self._write(dxl_id, ADDR.min_position_limit, int(low[k]), 4)
+            self._write(dxl_id, ADDR.torque_enable, 1, 1)
+
+    def _read(self, dxl_id: int, address: int, size: int) -> int:
+        read = {1: self._packets.read1ByteTxRx, 4: self._packets.read4ByteTxRx}[size]
+        value, result, error = read(self._port, dxl_id, address)
+        self._check(dxl_id, result, error, f"read of address {address}")
+        return int(value)
+
+    def _write(self, dxl_id: int, address: int, value: int, size: int) -> None:
+        write = {1: self._packets.write1ByteTxRx, 4: self._packets.write4ByteTxRx}[size]
+        result, error = write(self._port, dxl_id, address, value)
+        self._check(dxl_id, result, error, f"write of {value} to address {address}")
+
+    def _check(self, dxl_id: int, result: int, error: int, what: str) -> None:
+        if result != self._sdk.COMM_SUCCESS:
+            raise DeviceError(f"pan servo id {dxl_id} on {self.port_name}: {what} got no answer "
+                              f"({self._packets.getTxRxResult(result)})")
+        if error & 0x7F:
+            raise DeviceError(f"pan servo id {dxl_id} on {self.port_name}: {what} refused "
+                              f"({self._packets.getRxPacketError(error)})")
+
+    def _name_the_silent_servo(self, result: int) -> None:
+        """A failed sync read says only that the chain broke; ping each servo to say which one."""
+        for dxl_id in self.ids:
+            _, ping, _ = self._packets.ping(self._port, dxl_id)
+            if ping != self._sdk.COMM_SUCCESS:
+                raise DeviceError(f"pan servo id {dxl_id} on {self.port_name}: stopped answering "
+                                  f"({self._packets.getTxRxResult(ping)})")
+        raise DeviceError(f"pan servos {list(self.ids)} on {self.port_name}: position sync read failed "
+                          f"({self._packets.getTxRxResult(result)})")

@@ -1,0 +1,127 @@
+"""The Dynamixel pan driver against the Protocol 2.0 emulator on a pty (the SDK runs unmodified)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("dynamixel_sdk")
+
+from gazefg.errors import DeviceError  # noqa: E402
+from gazefg.hw.dynamixel import ADDR, DynamixelPans, UNITS_PER_TURN  # noqa: E402
+from gazefg.hw.emulators.dynamixel import DynamixelEmulator, crc16  # noqa: E402
+
+pytestmark = pytest.mark.timeout(60)
+IDS = (1, 2, 3)
+
+
+@pytest.fixture
+def bus():
+    with DynamixelEmulator(ids=IDS, speed_rad_s=4.0) as emulator:
+        yield emulator
+
+
+def test_crc16_matches_the_protocol_reference_packet():
+    # The ping instruction packet of the ROBOTIS e-manual (Protocol 2.0, id 1): CRC 0x4E19.
+    assert crc16(bytes.fromhex("FFFFFD0001030001")) == 0x4E19
+
+
+def test_setup_sets_position_mode_limits_of_the_gaze_range_and_torque(bus):
+    offsets = np.deg2rad([0.0, 5.0, -5.0])
+    pans = DynamixelPans(bus.port, IDS, offsets, gaze_min_rad=np.deg2rad(-90), gaze_max_rad=np.deg2rad(90))
+    try:
+        for dxl_id, off in zip(IDS, offsets):
+            assert bus.register(dxl_id, ADDR.operating_mode, 1) == 3
+            assert bus.register(dxl_id, ADDR.torque_enable, 1) == 1
+            quarter = UNITS_PER_TURN // 4
+            shift = round(off * UNITS_PER_TURN / (2 * np.pi))
+            assert bus.register(dxl_id, ADDR.min_position_limit, 4) == 2048 - quarter + shift
+            assert bus.register(dxl_id, ADDR.max_position_limit, 4) == 2048 + quarter + shift
+    finally:
+        pans.close()
+    assert all(bus.register(i, ADDR.torque_enable, 1) == 0 for i in IDS)  # released on close
+
+
+def test_goals_are_reached_and_read_back_through_the_calibration_offsets(bus):
+    offsets = np.deg2rad([0.0, 10.0, -10.0])
+    pans = DynamixelPans(bus.port, IDS, offsets)
+    try:
+        goal = np.deg2rad([40.0, 0.0, -40.0])
+        pans.command(goal)
+        reading, settled = pans.wait_settled(2.0)
+        assert settled
+        np.testing.assert_allclose(reading.positions_rad, goal, atol=np.deg2rad(1.0))
+        # the shaft itself is at gaze + offset
+        np.testing.assert_allclose(bus.angles_rad(IDS), goal + offsets, atol=np.deg2rad(1.0))
+    finally:
+        pans.close()
+
+
+def test_gaze_outside_the_range_is_clamped_and_flagged(bus):
+    pans = DynamixelPans(bus.port, IDS, gaze_min_rad=np.deg2rad(-90), gaze_max_rad=np.deg2rad(90))
+    try:
+        command = pans.command(np.deg2rad([120.0, 0.0, -95.0]))
+        np.testing.assert_allclose(np.rad2deg(command.goal_rad), [90.0, 0.0, -90.0])
+        assert command.clamped.tolist() == [True, False, True]
+        reading, settled = pans.wait_settled(2.0)
+        assert settled and abs(np.rad2deg(reading.positions_rad[0]) - 90.0) < 1.0
+    finally:
+        pans.close()
+
+
+def test_settling_is_bounded_by_its_timeout():
+    with DynamixelEmulator(ids=IDS, speed_rad_s=0.2) as slow:
+        pans = DynamixelPans(slow.port, IDS, settle_timeout_s=0.2)
+        try:
+            pans.command(np.deg2rad([80.0, 0.0, 0.0]))
+            tic = time.monotonic()
+            reading, settled = pans.wait_settled()
+            assert not settled and time.monotonic() - tic < 0.6
+            assert 0.0 < reading.positions_rad[0] < np.deg2rad(10.0)
+        finally:
+            pans.close()
+
+
+def test_a_servo_that_stops_answering_is_named_with_its_port(bus):
+    pans = DynamixelPans(bus.port, IDS)
+    try:
+        bus.silence(2)
+        with pytest.raises(DeviceError, match=rf"pan servo id 2 on {bus.port}: stopped answering"):
+            pans.read()
+    finally:
+        bus.silence(2, False)
+        pans.close()
+
+
+def test_a_hardware_error_is_read_and_reported(bus):
+    pans = DynamixelPans(bus.port, IDS)
+    try:
+        bus.hardware_error(3, 1 << 5)
+        with pytest.raises(DeviceError, match=rf"pan servo id 3 on {bus.port}: hardware error \(overload\)"):
+            pans.read()
+    finally:
+        pans.close()
+
+
+def test_a_missing_servo_or_port_is_rejected_at_start(bus):
+    with pytest.raises(DeviceError, match=rf"pan servo id 4 on {bus.port}: no answer to ping"):
+        DynamixelPans(bus.port, (1, 2, 4))
+    with pytest.raises(DeviceError, match=r"/dev/nonexistent-gazefg: cannot open the port"):
+        DynamixelPans("/dev/nonexistent-gazefg", IDS)
+
+
+def test_emulator_locks_eeprom_while_torque_is_on(bus):
+    import dynamixel_sdk as sdk
+
+    port = sdk.PortHandler(bus.port)
+    port.openPort()
+    packets = sdk.PacketHandler(2.0)
+    try:
+        assert packets.write1ByteTxRx(port, 1, ADDR.torque_enable, 1) == (sdk.COMM_SUCCESS, 0)
+        result, error = packets.write1ByteTxRx(port, 1, ADDR.operating_mode, 1)
+        assert result == sdk.COMM_SUCCESS and error == 7  # access error, as the real servo answers
+        assert bus.register(1, ADDR.operating_mode, 1) == 3
+    finally:
+        port.closePort()
