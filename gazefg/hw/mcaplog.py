@@ -1,0 +1,314 @@
+"""MCAP logs of runs, readable in Foxglove, and reading them back.
+
+Channels (Foxglove well-known schemas where one fits, JSON otherwise):
+
+- ``/camera/<name>/image`` — ``foxglove.CompressedImage`` (JPEG or PNG), log time = frame arrival.
+- ``/odom`` — ``foxglove.PoseInFrame`` in ``odom``; ``/tf`` — ``foxglove.FrameTransform`` odom → base_link.
+- ``/belief`` — ``foxglove.SceneUpdate``: one flat cylinder per landmark, its 2σ covariance ellipse,
+  in ``base_link`` (the belief is in the robot frame).
+- ``/gazefg/step`` — JSON: t, observed and chosen mode, reward terms, entropy, control, odometry,
+  latency, deadline miss, detections, and which frame of each camera was used.
+- ``/gazefg/fault`` — JSON: device faults and reported conditions (clamped gaze, camera timeout, …).
+- ``/gazefg/run`` — JSON: the run's config at the start, and its end status when it ends cleanly.
+
+The writer flushes a chunk after every step, so a run killed outright still leaves every finished
+step on disk; :func:`read_log` reads such a file (no footer) as far as it goes.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import ConfigError
+from ..loop import StepRecord
+from .devices import Frame
+
+__all__ = ["RunLog", "LogContents", "read_log", "read_images", "summarize"]
+
+STEP_TOPIC, FAULT_TOPIC, RUN_TOPIC = "/gazefg/step", "/gazefg/fault", "/gazefg/run"
+_OBJECT_SCHEMA = {"type": "object"}
+
+
+def _image_topic(name: str) -> str:
+    return f"/camera/{name}/image"
+
+
+def _ns(stamp_s: float) -> int:
+    return int(round(stamp_s * 1e9))
+
+
+def _jsonable(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None  # JSON has no NaN; a policy that computed nothing leaves NaN scores
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+class RunLog:
+    """Writes one run's MCAP file incrementally.
+
+    Args:
+        path: the file to create (an existing file is an error, a log is never overwritten).
+        camera_names: names of the cameras, in rig order.
+        image_format: ``"jpeg"`` (small) or ``"png"`` (lossless, for replaying detection exactly).
+        jpeg_quality: 0–100.
+        config: the run's configuration, stored at the start.
+    """
+
+    def __init__(self, path: str | Path, camera_names: Sequence[str], image_format: str = "jpeg",
+                 jpeg_quality: int = 85, config: dict | None = None):
+        import foxglove
+        from foxglove import channels
+
+        if image_format not in ("jpeg", "png"):
+            raise ConfigError(f"image_format must be 'jpeg' or 'png', got {image_format!r}", key="log.image_format")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.camera_names = tuple(camera_names)
+        self.image_format, self.jpeg_quality = image_format, int(jpeg_quality)
+        # A context of its own: channels of two logs in one process never mix.
+        self._context = foxglove.Context()
+        self._writer = foxglove.open_mcap(str(self.path), context=self._context)
+        self._images = [channels.CompressedImageChannel(_image_topic(n), context=self._context)
+                        for n in self.camera_names]
+        self._odom = channels.PoseInFrameChannel("/odom", context=self._context)
+        self._tf = channels.FrameTransformChannel("/tf", context=self._context)
+        self._belief = channels.SceneUpdateChannel("/belief", context=self._context)
+        self._json = {topic: foxglove.Channel(topic, schema=_OBJECT_SCHEMA, context=self._context)
+                      for topic in (STEP_TOPIC, FAULT_TOPIC, RUN_TOPIC)}
+        self._closed = False
+        self._json[RUN_TOPIC].log({"event": "start", "config": _jsonable(config or {})}, log_time=_ns(time.time()))
+        self._writer.flush()
+
+    # --- writing -----------------------------------------------------------------------------------
+    def frames(self, frames: Sequence[Frame | None]) -> None:
+        """Log the images of one grab (``None`` entries — timeouts — are skipped)."""
+        from foxglove.messages import CompressedImage, Timestamp
+
+        for frame in frames:
+            if frame is None:
+                continue
+            if self.image_format == "jpeg":
+                ok, data = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+            else:
+                ok, data = cv2.imencode(".png", frame.image)
+            message = CompressedImage(timestamp=Timestamp.from_epoch_secs(frame.stamp_s),
+                                      frame_id=self.camera_names[frame.camera], data=data.tobytes(),
+                                      format=self.image_format)
+            self._images[frame.camera].log(message, log_time=_ns(frame.stamp_s))
+
+    def step(self, record: StepRecord, stamp_s: float | None = None) -> None:
+        """Log one loop step (belief, decision, the world's diagnostics in ``record.info``), then
+        flush, so the step survives whatever happens next."""
+        from foxglove.messages import (Color, CylinderPrimitive, FrameTransform, Pose, PoseInFrame, Quaternion,
+                                       SceneEntity, SceneUpdate, Timestamp, Vector3)
+
+        stamp_s = time.time() if stamp_s is None else stamp_s
+        now, stamp = _ns(stamp_s), Timestamp.from_epoch_secs(stamp_s)
+        d = record.decision
+        self._json[STEP_TOPIC].log(_jsonable({
+            "t": record.t, "observed_mode": record.observed_mode, "mode": d.mode, "seen": list(record.seen),
+            "n_obs": record.n_obs, "entropy": record.entropy, "current": record.current, "done": record.done,
+            "control": list(record.control), "odom_pose": record.odom_pose,
+            "scores": d.scores, "gain_current": d.gain_current, "gain_next": d.gain_next,
+            "switch_cost": d.switch_cost, "means": record.means, "covs": record.covs,
+            "t_estimate_ms": record.t_estimate_ms, "t_decide_ms": record.t_decide_ms, **record.info,
+        }), log_time=now)
+        x, y, theta = (float(v) for v in record.odom_pose)
+        rotation = Quaternion(x=0.0, y=0.0, z=float(np.sin(theta / 2)), w=float(np.cos(theta / 2)))
+        self._odom.log(PoseInFrame(timestamp=stamp, frame_id="odom",
+                                   pose=Pose(position=Vector3(x=x, y=y, z=0.0), orientation=rotation)),
+                       log_time=now)
+        self._tf.log(FrameTransform(timestamp=stamp, parent_frame_id="odom", child_frame_id="base_link",
+                                    translation=Vector3(x=x, y=y, z=0.0), rotation=rotation), log_time=now)
+        entities = []
+        for j, (mean, cov) in enumerate(zip(record.means, record.covs)):
+            values, vectors = np.linalg.eigh(cov)
+            angle = float(np.arctan2(vectors[1, 1], vectors[0, 1]))  # direction of the major axis
+            major, minor = 2 * 2 * np.sqrt(np.maximum(values[::-1], 0.0))  # 2σ half-axes → diameters
+            colour = Color(r=1.0, g=0.4, b=0.0, a=0.6) if j == record.current else Color(r=0.2, g=0.5, b=1.0, a=0.4)
+            cylinder = CylinderPrimitive(
+                pose=Pose(position=Vector3(x=float(mean[0]), y=float(mean[1]), z=0.0),
+                          orientation=Quaternion(x=0.0, y=0.0, z=float(np.sin(angle / 2)), w=float(np.cos(angle / 2)))),
+                size=Vector3(x=float(major), y=float(minor), z=0.01), bottom_scale=1.0, top_scale=1.0, color=colour)
+            entities.append(SceneEntity(timestamp=stamp, frame_id="base_link", id=f"landmark{j + 1}",
+                                        cylinders=[cylinder]))
+        self._belief.log(SceneUpdate(entities=entities), log_time=now)
+        self._writer.flush()
+
+    def fault(self, device: str, message: str, t: int | None = None, fatal: bool = False) -> None:
+        """Log a fault or reported condition (and flush: faults are what a post-mortem looks for)."""
+        self._json[FAULT_TOPIC].log({"t": t, "device": device, "message": message, "fatal": fatal},
+                                    log_time=_ns(time.time()))
+        self._writer.flush()
+
+    def close(self, status: str = "completed") -> None:
+        """Write the end status and finish the file (footer, indexes). Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._json[RUN_TOPIC].log({"event": "end", "status": status}, log_time=_ns(time.time()))
+        finally:
+            self._writer.close()
+
+    def __enter__(self) -> RunLog:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close("completed" if exc_type is None else f"{exc_type.__name__}: {exc}")
+
+
+# --- reading -----------------------------------------------------------------------------------------
+@dataclass
+class LogContents:
+    """What a log holds, as read back.
+
+    Attributes:
+        steps, faults: the JSON messages of ``/gazefg/step`` and ``/gazefg/fault``, in order.
+        config: the config stored at the start; status: the end status, or ``None`` if the run never
+            ended cleanly (killed) — the steps up to the last flushed one are still there.
+        counts: messages per topic.
+        finalized: whether the file has its footer (it was closed).
+    """
+
+    steps: list[dict] = field(default_factory=list)
+    faults: list[dict] = field(default_factory=list)
+    config: dict = field(default_factory=dict)
+    status: str | None = None
+    counts: Counter = field(default_factory=Counter)
+    finalized: bool = False
+
+
+def _records(path: Path):
+    """Records of an MCAP file in order; stops quietly where a killed writer left it unfinished."""
+    from mcap.records import Footer
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as stream:
+        reader = StreamReader(stream)
+        try:
+            for record in reader.records:
+                yield record
+                if isinstance(record, Footer):
+                    return
+        except Exception:  # EndOfFile / a half-written record: the file ends mid-chunk
+            return
+
+
+def read_log(path: str | Path) -> LogContents:
+    """Read a gazefg MCAP log (finished or not); a file that is not MCAP is a :class:`ConfigError`."""
+    from mcap.records import Channel, Footer, Header, Message
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("log file not found", file=str(path))
+    contents, channels, header = LogContents(), {}, False
+    for record in _records(path):
+        if isinstance(record, Header):
+            header = True
+        elif isinstance(record, Channel):
+            channels[record.id] = record.topic
+        elif isinstance(record, Footer):
+            contents.finalized = True
+        elif isinstance(record, Message):
+            topic = channels.get(record.channel_id, "?")
+            contents.counts[topic] += 1
+            if topic in (STEP_TOPIC, FAULT_TOPIC, RUN_TOPIC):
+                data = json.loads(record.data)
+                if topic == STEP_TOPIC:
+                    contents.steps.append(data)
+                elif topic == FAULT_TOPIC:
+                    contents.faults.append(data)
+                elif data.get("event") == "start":
+                    contents.config = data.get("config", {})
+                else:
+                    contents.status = data.get("status")
+    if not header:
+        raise ConfigError("not an MCAP file (no header record)", file=str(path))
+    return contents
+
+
+def read_images(path: str | Path, names: Sequence[str]) -> list[list[tuple[int, float, np.ndarray]]]:
+    """The frames each step of a log used, per camera in ``names`` order: ``(frame_id, stamp_s, image)``.
+
+    Steps are matched through the frame stamps recorded in ``/gazefg/step`` (``frames``), so a step
+    at which a camera timed out leaves no gap in the others.
+    """
+    from mcap.records import Channel, Message, Schema
+    from mcap_protobuf.decoder import DecoderFactory
+
+    path = Path(path)
+    steps = read_log(path).steps
+    topics = {_image_topic(n): k for k, n in enumerate(names)}
+    decoder, schemas, channels = DecoderFactory(), {}, {}
+    images: list[dict[int, np.ndarray]] = [{} for _ in names]
+    for record in _records(path):
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Message) and channels.get(record.channel_id) is not None:
+            channel = channels[record.channel_id]
+            if channel.topic in topics:
+                decode = decoder.decoder_for(channel.message_encoding, schemas[channel.schema_id])
+                message = decode(record.data)
+                image = cv2.imdecode(np.frombuffer(message.data, np.uint8), cv2.IMREAD_UNCHANGED)
+                images[topics[channel.topic]][record.log_time] = image
+    out: list[list[tuple[int, float, np.ndarray]]] = [[] for _ in names]
+    for step in steps:
+        used = step.get("frames") or {}
+        for k, name in enumerate(names):
+            entry = used.get(name)
+            image = images[k].get(_ns(entry["stamp_s"])) if entry else None
+            if image is not None:
+                out[k].append((int(entry["frame_id"]), float(entry["stamp_s"]), image))
+    return out
+
+
+def summarize(contents: LogContents, path: str = "") -> str:
+    """A few lines on what happened in a run: steps, modes, detections, latency, faults."""
+    steps = contents.steps
+    lines = [f"{path}: {len(steps)} steps, "
+             + (f"ended: {contents.status}" if contents.status else "did not end cleanly (killed?); steps up to the "
+                "last one written are intact")]
+    if steps:
+        modes = Counter(s.get("observed_mode") for s in steps)
+        lines.append("modes: " + ", ".join(f"{m} {n}" for m, n in sorted(modes.items())))
+        seen = Counter(j for s in steps for j in s.get("seen", []))
+        first = {}
+        for s in steps:
+            for j in s.get("seen", []):
+                first.setdefault(j, s["t"])
+        lines.append("landmarks observed (steps; first at t): " + (", ".join(
+            f"{j + 1}: {seen[j]} (t={first[j]})" for j in sorted(seen)) or "none"))
+        detections = sum(len(s.get("detections", [])) for s in steps)
+        lines.append(f"detections: {detections}; final entropy {steps[-1].get('entropy', float('nan')):.2f} nats; "
+                     f"current landmark {steps[-1].get('current', 0) + 1}" + (" (done)" if steps[-1].get("done") else ""))
+        latency = np.array([s["latency_ms"] for s in steps if s.get("latency_ms") is not None])
+        if latency.size:
+            misses = sum(bool(s.get("deadline_miss")) for s in steps)
+            lines.append(f"step latency: median {np.median(latency):.0f} ms, max {latency.max():.0f} ms; "
+                         f"deadline misses: {misses}")
+    images = {t: n for t, n in contents.counts.items() if t.startswith("/camera/")}
+    if images:
+        lines.append("images: " + ", ".join(f"{t.split('/')[2]} {n}" for t, n in sorted(images.items())))
+    lines.append(f"faults: {len(contents.faults)}" + "".join(
+        f"\n  t={f.get('t')} {f.get('device')}: {f.get('message')}" + (" [fatal]" if f.get("fatal") else "")
+        for f in contents.faults))
+    return "\n".join(lines)
