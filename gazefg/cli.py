@@ -17,7 +17,12 @@ from .errors import GazefgError
 __all__ = ["main", "COMMANDS"]
 
 #: subcommand → module providing HELP, add_arguments(parser), run(args).
-COMMANDS: dict[str, str] = {}
+COMMANDS: dict[str, str] = {
+    "robot": "gazefg.commands.robot",
+    "log": "gazefg.commands.log",
+    "calibrate-pan": "gazefg.commands.calibrate_pan",
+    "calibrate-camera": "gazefg.commands.calibrate_camera",
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
