@@ -1,0 +1,154 @@
+"""`gazefg robot` against the emulators: each fault of the issue, and what the log says afterwards.
+
+The CLI runs in-process (the emulators are threads of the test), with dt = 0.25 s to keep it short.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from gazefg.cli import main
+from gazefg.hw.mcaplog import read_log
+
+from .conftest import image_sequences, write_config
+
+pytestmark = pytest.mark.timeout(90)
+
+
+def _run(config, tmp_path, *extra) -> tuple[int, object]:
+    log = tmp_path / "run.mcap"
+    code = main(["robot", str(config), "--log", str(log), "--quiet", *extra])
+    return code, read_log(log)
+
+
+def _after(seconds: float, action) -> threading.Timer:
+    timer = threading.Timer(seconds, action)
+    timer.start()
+    return timer
+
+
+def _base_stopped(fake) -> bool:
+    """The last command the base got is zero velocity."""
+    last = fake.commands[-1]
+    return last.v == 0.0 and last.omega == 0.0
+
+
+def test_a_clean_run_drives_steps_and_logs_them(tmp_path, servo_bus, rosbridge, capsys):
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    code, log = _run(config, tmp_path, "--steps", "4")
+    assert code == 0
+    assert log.finalized and log.status == "step limit (4) reached"
+    assert [s["t"] for s in log.steps] == [0, 1, 2, 3]
+    assert all(s["latency_ms"] < 250 for s in log.steps) and not any(s["deadline_miss"] for s in log.steps)
+    assert log.counts["/camera/left/image"] == 4
+    # the base moved forward about speed · elapsed and was stopped at the end
+    assert rosbridge.true_pose()[0] > 0.1 and _base_stopped(rosbridge)
+    # the odometry the belief was predicted with integrates to the base's own odometry
+    assert np.hypot(*(np.array(log.steps[-1]["odom_pose"][:2]) - rosbridge.odom_pose()[:2])) < 0.1
+    assert "4 steps" in capsys.readouterr().out
+
+
+def test_servo_that_stops_answering_stops_the_base_and_names_id_and_port(tmp_path, servo_bus, rosbridge, capsys):
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    timer = _after(0.8, lambda: servo_bus.silence(2))
+    try:
+        code, log = _run(config, tmp_path)
+    finally:
+        timer.cancel()
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert code == 2
+    assert f"pan servo id 2 on {servo_bus.port}: stopped answering" in err
+    assert _base_stopped(rosbridge)
+    assert log.finalized and log.status.startswith("fault: pan servo id 2")
+    assert log.faults[-1]["fatal"] and "id 2" in log.faults[-1]["message"]
+    assert 1 <= len(log.steps) < 12
+
+
+def test_camera_timeouts_are_flagged_then_stop_the_robot(tmp_path, servo_bus, rosbridge, capsys):
+    # The right camera's sequence ends after 3 frames: steps 4 and 5 flagged, the 3rd miss in a row stops.
+    devices = image_sequences(tmp_path, counts=(40, 40, 3))
+    config = write_config(tmp_path, servo_bus, rosbridge, devices=devices)
+    code, log = _run(config, tmp_path)
+    assert code == 2
+    assert "camera right: 3 consecutive frames missing; stopping the robot" in capsys.readouterr().err
+    flagged = [f for f in log.faults if f["device"] == "camera right" and not f["fatal"]]
+    assert [f["t"] for f in flagged] == [3, 4]
+    assert len(log.steps) == 5 and log.steps[3]["frames"]["right"] is None
+    assert log.steps[3]["frames"]["left"] is not None  # the other cameras carried on
+    assert _base_stopped(rosbridge) and log.finalized
+
+
+def test_rosbridge_loss_stops_commands_reconnects_and_integrates_the_gap(tmp_path, servo_bus, rosbridge):
+    config = write_config(tmp_path, servo_bus, rosbridge)
+
+    def outage():
+        rosbridge.available = False
+        rosbridge.drop_clients()
+        time.sleep(1.0)
+        rosbridge.available = True
+
+    timer = _after(0.6, outage)
+    try:
+        code, log = _run(config, tmp_path, "--steps", "8")
+    finally:
+        timer.join()
+    assert code == 0, log.status
+    assert any("odometry gap" in f["message"] for f in log.faults)
+    # no command reached the base while the link was down, and none was delivered stale afterwards:
+    # every command arrived within a period of being sent (TwistStamped stamps are not needed for that:
+    # the fake records arrival times, and the gap shows as one long pause between commands)
+    arrivals = np.array([c.received_s for c in rosbridge.commands])
+    assert np.diff(arrivals).max() > 0.9
+    # the motion during the outage is in the odometry the belief was predicted with, not dropped
+    assert np.hypot(*(np.array(log.steps[-1]["odom_pose"][:2]) - rosbridge.odom_pose()[:2])) < 0.1
+
+
+def test_rosbridge_gone_for_good_is_a_fault_naming_host_and_port(tmp_path, servo_bus, rosbridge, capsys):
+    config = write_config(tmp_path, servo_bus, rosbridge)
+
+    def gone():
+        rosbridge.available = False
+        rosbridge.drop_clients()
+
+    timer = _after(0.6, gone)
+    try:
+        code, log = _run(config, tmp_path)
+    finally:
+        timer.cancel()
+    assert code == 2
+    assert f"base at ws://127.0.0.1:{rosbridge.port}: no odometry for 2 s (rosbridge connection lost)" in \
+        capsys.readouterr().err
+    assert log.finalized and log.status.startswith("fault: base at ws://127.0.0.1")
+
+
+def test_gaze_outside_the_servo_range_is_clamped_and_reported(tmp_path, servo_bus, rosbridge):
+    config = write_config(tmp_path, servo_bus, rosbridge, servos_extra="gaze_max_deg = 30.0",
+                          extra='initial_mode = "d"\n[policy]\nname = "fixed"\nmode = "d"')
+    code, log = _run(config, tmp_path, "--steps", "2")
+    assert code == 0
+    clamped = [f for f in log.faults if "clamped" in f["message"]]
+    assert clamped and clamped[0]["device"] == "pan left" and "40.0°" in clamped[0]["message"]
+    assert abs(log.steps[0]["pans_deg"][0] - 30.0) < 1.5  # it really went to the limit
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda t: t.replace("[servos]", "[servo_bus]"), r"robot.toml: servos: is missing"),
+    (lambda t: t.replace("servo_id = 3", "servo_id = 2"), r"duplicated servo id 2 \(camera\[2\] and camera\[3\]\)"),
+    (lambda t: t.replace('steps = 12', 'steps = 12\nmission = [2, 1, 9]'), r"mission\[3\]: unknown landmark id 9"),
+    (lambda t: t.replace("[base]", "[base]\nreconect_timeout_s = 3"), r"did you mean 'reconnect_timeout_s'"),
+])
+def test_a_bad_config_is_rejected_before_anything_moves(tmp_path, servo_bus, rosbridge, capsys, change, message):
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    config.write_text(change(config.read_text()))
+    packets = servo_bus.packets
+    assert main(["robot", str(config), "--log", str(tmp_path / "run.mcap")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    import re
+    assert re.search(message, err[0]), err[0]
+    assert servo_bus.packets == packets and rosbridge.clients == 0 and not rosbridge.commands
+    assert not (tmp_path / "run.mcap").exists()
