@@ -108,6 +108,9 @@ def run(args: argparse.Namespace) -> int:
             try:
                 if world is not None:
                     world.close()
+            except GazefgError as exc:  # reported, but never in place of the error that ended the run
+                log.fault("close", str(exc))
+                print(f"gazefg: {exc}", file=sys.stderr)
             finally:
                 log.close(status)
                 signal.signal(signal.SIGINT, previous)

@@ -93,7 +93,9 @@ class GenicamCameras:
 
     @staticmethod
     def _label(info) -> tuple[str, ...]:
-        return tuple(str(v) for v in (info.serial_number, info.id_, info.user_defined_name) if v)
+        # property_dict, not the attributes: a producer raises for fields it does not support.
+        props = info.property_dict
+        return tuple(str(props[k]) for k in ("serial_number", "id_", "user_defined_name") if props.get(k))
 
     @staticmethod
     def _configure(acquirer, name, width, height, pixel_format, exposure_us, gain_db, frame_rate_hz) -> bool:

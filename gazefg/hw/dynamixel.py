@@ -162,11 +162,19 @@ class DynamixelPans:
 
     def close(self) -> None:
         """Torque off (the mounts go limp, nothing is driven against a stuck camera) and release the port."""
+        # A transaction cut short (Ctrl-C inside the SDK) leaves the port marked busy, and the SDK would
+        # then refuse every packet: the bus is idle again by the time we get here.
+        self._port.is_using = False
+        failed = []
         try:
             for dxl_id in self.ids:
-                self._packets.write1ByteTxRx(self._port, dxl_id, ADDR.torque_enable, 0)
+                result, _ = self._packets.write1ByteTxRx(self._port, dxl_id, ADDR.torque_enable, 0)
+                if result != self._sdk.COMM_SUCCESS:
+                    failed.append(dxl_id)
         finally:
             self._port.closePort()
+        if failed:
+            raise DeviceError(f"pan servos {failed} on {self.port_name}: torque-off got no answer")
 
     # --- internals -----------------------------------------------------------------------------------
     def _setup(self) -> None:

@@ -64,7 +64,11 @@ def test_servo_that_stops_answering_stops_the_base_and_names_id_and_port(tmp_pat
     assert f"pan servo id 2 on {servo_bus.port}: stopped answering" in err
     assert _base_stopped(rosbridge)
     assert log.finalized and log.status.startswith("fault: pan servo id 2")
-    assert log.faults[-1]["fatal"] and "id 2" in log.faults[-1]["message"]
+    fatal = [f for f in log.faults if f["fatal"]]
+    assert len(fatal) == 1 and "id 2" in fatal[0]["message"]
+    # shutting down still released the other pans; the silent one is reported, not hidden
+    assert servo_bus.register(1, 64, 1) == 0 and servo_bus.register(3, 64, 1) == 0
+    assert any(f["device"] == "close" and "[2]" in f["message"] for f in log.faults)
     assert 1 <= len(log.steps) < 12
 
 

@@ -1,0 +1,161 @@
+"""The rosbridge base (watchdog, link loss) and the camera backends (viky GenICam, OpenCV, replay)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from gazefg.errors import DeviceError
+from gazefg.hw.devices import Frame
+from gazefg.hw.robot import odometry_control
+from gazefg.models import pose_step
+from gazefg.types import Control
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def _wait(predicate, timeout_s=5.0):
+    deadline = time.monotonic() + timeout_s
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return predicate()
+
+
+def test_watchdog_sends_zero_when_a_lease_runs_out(rosbridge):
+    from gazefg.hw.rosbridge import RosbridgeBase
+
+    base = RosbridgeBase("127.0.0.1", rosbridge.port, stamped=False)
+    try:
+        base.drive(Control(0.2, 0.1), until_s=time.monotonic() + 0.3)
+        assert _wait(lambda: len(rosbridge.commands) >= 2, 2.0)
+        first, stop = rosbridge.commands[:2]
+        assert (first.v, first.omega, first.stamped) == (0.2, 0.1, False)
+        assert (stop.v, stop.omega) == (0.0, 0.0) and 0.25 < stop.received_s - first.received_s < 0.5
+        assert base.watchdog_stops == 1
+        assert _wait(lambda: base.odometry() is not None)
+    finally:
+        base.close()
+
+
+def test_no_command_is_queued_while_the_link_is_down(rosbridge):
+    from gazefg.hw.rosbridge import RosbridgeBase
+
+    base = RosbridgeBase("127.0.0.1", rosbridge.port, reconnect_initial_s=0.2)
+    try:
+        rosbridge.available = False
+        rosbridge.drop_clients()
+        assert _wait(lambda: not base.connected)
+        base.drive(Control(0.3, 0.0), until_s=time.monotonic() + 10.0)
+        assert base.dropped_commands == 1
+        rosbridge.available = True
+        assert _wait(lambda: base.connected)
+        time.sleep(0.3)
+        assert all(c.v != 0.3 for c in rosbridge.commands)  # roslibpy would have delivered it late
+    finally:
+        base.close()
+    assert rosbridge.commands[-1].v == 0.0  # close stops the base
+
+
+def test_no_rosbridge_is_one_clear_error():
+    from gazefg.hw.rosbridge import RosbridgeBase
+
+    import socket
+    with socket.socket() as s:  # a port with nobody listening
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(DeviceError, match=rf"no rosbridge answering at ws://127.0.0.1:{port} within 0.5 s"):
+        RosbridgeBase("127.0.0.1", port, connect_timeout_s=0.5)
+
+
+@pytest.mark.parametrize("v, omega", [(0.2, 0.0), (0.1, 0.3), (0.15, -0.5)])
+def test_odometry_control_reproduces_the_displacement(v, omega):
+    # An arc driven at (v, ω) for 1 s: the returned control moves the chord length and turns ω·dt.
+    start = np.array([1.0, -2.0, 0.7])
+    pose = start.copy()
+    for _ in range(100):
+        pose = pose_step(pose, v, omega, 0.01)
+    u = odometry_control(start, pose, 1.0)
+    assert u.omega == pytest.approx(omega, abs=1e-9)
+    chord = 2 * v / omega * np.sin(omega / 2) if omega else v
+    assert u.v == pytest.approx(chord, rel=1e-3)
+
+
+def test_three_simulated_genicam_cameras_grab_together():
+    pytest.importorskip("harvesters")
+    from gazefg.hw.cameras import GenicamCameras, default_cti
+
+    cameras = GenicamCameras(default_cti(), ["VikyTL_DEV_red", "VikyTL_DEV_green", "VikyTL_DEV_blue"],
+                             ["left", "middle", "right"], width=640, height=480, pixel_format="Mono8")
+    try:
+        grabs = [cameras.grab(2.0) for _ in range(3)]
+    finally:
+        cameras.close()
+    for frames in grabs:
+        assert [f.camera for f in frames] == [0, 1, 2]
+        assert all(f.image.shape == (480, 640) and f.image.dtype == np.uint8 for f in frames)
+        assert max(f.stamp_s for f in frames) - min(f.stamp_s for f in frames) < 0.2
+    ids = np.array([[f.frame_id for f in frames] for frames in grabs])
+    assert np.all(np.diff(ids, axis=0) >= 1)  # every grab is a new frame, never a queued old one
+
+
+def test_genicam_frame_timeout_is_reported_not_waited_for():
+    pytest.importorskip("harvesters")
+    from gazefg.hw.cameras import GenicamCameras, default_cti
+
+    cameras = GenicamCameras(default_cti(), ["VikyTL_DEV_red"], ["left"], frame_rate_hz=1.0)
+    try:
+        cameras.grab(2.0)
+        tic = time.monotonic()
+        assert cameras.grab(0.05) == [None]
+        assert time.monotonic() - tic < 0.5
+    finally:
+        cameras.close()
+
+
+def test_genicam_unknown_device_and_setting_are_named():
+    pytest.importorskip("harvesters")
+    from gazefg.hw.cameras import GenicamCameras, default_cti
+
+    with pytest.raises(DeviceError, match=r"camera left: no GenICam device '12345'.*found: .*VikyTL_DEV_red"):
+        GenicamCameras(default_cti(), ["12345"], ["left"])
+    with pytest.raises(DeviceError, match=r"camera left: the device has no ExposureTime node"):
+        GenicamCameras(default_cti(), ["VikyTL_DEV_red"], ["left"], exposure_us=5000)
+
+
+def test_opencv_sequences_and_replay_of_a_log(tmp_path):
+    from gazefg.hw.cameras import OpenCVCameras, ReplayCameras
+    from gazefg.hw.mcaplog import RunLog
+    from gazefg.loop import StepRecord
+    from gazefg.policy import Decision
+
+    from .conftest import image_sequences
+
+    patterns = image_sequences(tmp_path, counts=(3, 3, 2))
+    cameras = OpenCVCameras(patterns, ["left", "middle", "right"])
+    log = RunLog(tmp_path / "r.mcap", ["left", "middle", "right"], image_format="png")
+    grabbed = []
+    try:
+        for t in range(3):
+            frames = cameras.grab(1.0)
+            grabbed.append(frames)
+            log.frames(frames)
+            info = {"frames": {n: None if f is None else {"frame_id": f.frame_id, "stamp_s": f.stamp_s}
+                               for n, f in zip(["left", "middle", "right"], frames)}}
+            log.step(StepRecord(t, "a", (), 0, np.zeros((1, 2)), np.eye(2)[None], 0.0, 0, False, (0.0, 0.0),
+                                Decision("a"), np.zeros(3), None, None, None, 0.0, 0.0, info))
+    finally:
+        cameras.close()
+        log.close()
+    assert grabbed[2][2] is None and grabbed[2][0] is not None  # the right sequence ran out
+    assert int(grabbed[1][1].image.ravel()[0]) == 40 + 1
+    replay = ReplayCameras(tmp_path / "r.mcap", ["left", "middle", "right"])
+    played = [replay.grab(0.1) for _ in range(4)]
+    for t in range(3):
+        for k in range(3):
+            if grabbed[t][k] is None:
+                continue
+            frame: Frame = played[t][k]
+            np.testing.assert_array_equal(frame.image, grabbed[t][k].image)  # PNG: lossless
+    assert played[3] == [None, None, None]

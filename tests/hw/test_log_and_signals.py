@@ -1,0 +1,107 @@
+"""Logs: what an MCAP file of a run holds (read back with mcap + mcap-protobuf-support), and that it
+stays readable when the run is stopped by Ctrl-C or killed outright (the robot CLI in a subprocess)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from gazefg.cli import main
+from gazefg.hw.mcaplog import read_log
+
+from .conftest import write_config
+
+pytestmark = pytest.mark.timeout(90)
+
+
+def test_log_holds_images_belief_odometry_and_reads_back_in_foxglove_schemas(tmp_path, servo_bus, rosbridge, capsys):
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    log_path = tmp_path / "run.mcap"
+    assert main(["robot", str(config), "--log", str(log_path), "--quiet", "--steps", "3"]) == 0
+    with open(log_path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        messages = {}
+        for schema, channel, message, decoded in reader.iter_decoded_messages(
+                topics=["/camera/middle/image", "/belief", "/odom"]):
+            messages.setdefault(channel.topic, []).append((schema.name, decoded))
+    name, image = messages["/camera/middle/image"][0]
+    assert name == "foxglove.CompressedImage" and image.format == "jpeg"
+    pixels = cv2.imdecode(np.frombuffer(image.data, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert pixels.shape[:2] == (48, 64)
+    name, scene = messages["/belief"][0]
+    assert name == "foxglove.SceneUpdate" and len(scene.entities) == 2  # one ellipse per landmark
+    assert len(messages["/odom"]) == 3
+    summary = capsys.readouterr().out
+    assert "3 steps, ended: step limit (3) reached" in summary and "modes: a 3" in summary
+    # `gazefg log summary` prints the same
+    assert main(["log", "summary", str(log_path)]) == 0
+    assert "images: left 3, middle 3, right 3" in capsys.readouterr().out
+
+
+def test_log_summary_of_a_file_that_is_not_mcap_is_one_error(tmp_path, capsys):
+    bad = tmp_path / "notes.mcap"
+    bad.write_text("hello")
+    assert main(["log", "summary", str(bad)]) == 2
+    assert "notes.mcap: not an MCAP file" in capsys.readouterr().err
+
+
+def _start_robot(config, log_path):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen([sys.executable, "-m", "gazefg.cli", "robot", str(config), "--log", str(log_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _wait_steps(process, n: int, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    seen = 0
+    while seen < n and time.monotonic() < deadline:
+        line = process.stderr.readline()
+        seen += line.startswith("t=")
+    assert seen >= n, "the robot did not step"
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_robot_and_finishes_the_log(tmp_path, servo_bus, rosbridge):
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    log_path = tmp_path / "run.mcap"
+    process = _start_robot(config, log_path)
+    try:
+        _wait_steps(process, 3)
+        process.send_signal(signal.SIGINT)
+        _, err = process.communicate(timeout=20)
+    finally:
+        process.kill()
+    assert process.returncode == 130, err
+    log = read_log(log_path)
+    assert log.finalized and log.status == "interrupted (Ctrl-C)" and len(log.steps) >= 3
+    last = rosbridge.commands[-1]
+    assert (last.v, last.omega) == (0.0, 0.0)
+    assert all(servo_bus.register(i, 64, 1) == 0 for i in (1, 2, 3))  # pans released
+
+
+@pytest.mark.slow
+def test_a_killed_run_leaves_every_finished_step_readable(tmp_path, servo_bus, rosbridge, capsys):
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    log_path = tmp_path / "run.mcap"
+    process = _start_robot(config, log_path)
+    try:
+        _wait_steps(process, 3)
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=10)
+    finally:
+        process.kill()
+    log = read_log(log_path)
+    assert not log.finalized and log.status is None
+    assert len(log.steps) >= 3 and [s["t"] for s in log.steps] == list(range(len(log.steps)))
+    assert main(["log", "summary", str(log_path)]) == 0
+    assert "did not end cleanly" in capsys.readouterr().out
