@@ -1,0 +1,115 @@
+"""Calibrations: pan zero offsets by centring a marker (servo emulator + a synthetic camera), chessboard
+intrinsics (views rendered with a known camera matrix), and writing results into the config."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from gazefg.hw.calibration import calibrate_intrinsics, calibrate_pans, set_camera_key
+from gazefg.hw.devices import Frame
+
+pytestmark = pytest.mark.timeout(60)
+
+FX, CX, W, H = 500.0, 320.0, 640, 480
+
+
+class _BarCameras:
+    """Cameras that see the marker as a bright vertical bar, where a pinhole camera with the emulated
+    servo's true gaze (shaft angle − true offset) would image it."""
+
+    names = ("left", "middle", "right")
+
+    def __init__(self, bus, true_offsets, mounts, marker):
+        self.bus, self.true_offsets, self.mounts, self.marker = bus, np.asarray(true_offsets), mounts, marker
+
+    def grab(self, timeout_s):
+        gaze = self.bus.angles_rad((1, 2, 3)) - self.true_offsets
+        frames = []
+        for k, (mount, g) in enumerate(zip(self.mounts, gaze)):
+            bearing = math.atan2(self.marker[1] - mount[1], self.marker[0] - mount[0])
+            u = CX - FX * math.tan(bearing - g)
+            image = np.zeros((H, W), np.uint8)
+            column = np.arange(W)
+            image[:, :] = (255 * np.clip(1.5 - np.abs(column - u), 0, 1)).astype(np.uint8)  # sub-pixel bar
+            frames.append(Frame(k, image, 0, 0.0))
+        return frames
+
+    def close(self):
+        pass
+
+
+def _bar_column(image):
+    weights = image[0].astype(float)
+    return float((weights * np.arange(image.shape[1])).sum() / weights.sum()) if weights.sum() else None
+
+
+def test_pan_offsets_are_found_by_centring_the_marker(servo_bus):
+    from gazefg.hw.dynamixel import DynamixelPans
+
+    true_offsets = np.deg2rad([3.0, -2.0, 5.5])
+    mounts = [(0.0, 0.075), (0.0, 0.0), (0.0, -0.075)]
+    marker = (2.0, 0.0)
+    pans = DynamixelPans(servo_bus.port, (1, 2, 3), tolerance_rad=np.deg2rad(0.05))
+    try:
+        offsets = calibrate_pans(pans, _BarCameras(servo_bus, true_offsets, mounts, marker), _bar_column,
+                                 [FX] * 3, [CX] * 3, mounts, marker, tolerance_rad=np.deg2rad(0.1))
+    finally:
+        pans.close()
+    # one servo unit is 0.088°: the offsets are recovered to about that
+    np.testing.assert_allclose(np.rad2deg(offsets), np.rad2deg(true_offsets), atol=0.2)
+
+
+def _chessboard_views(K, board=(9, 6), square=0.03, n=8):
+    cell = 40
+    rows, cols = board[1] + 1, board[0] + 1
+    pattern = np.kron((np.indices((rows, cols)).sum(axis=0) % 2) * 255, np.ones((cell, cell))).astype(np.uint8)
+    pattern = cv2.copyMakeBorder(pattern, cell, cell, cell, cell, cv2.BORDER_CONSTANT, value=255)
+    # board-image pixel → board metres: corner (i, j) of the squares sits at pixel cell·(1 + j, 1 + i)
+    src = np.float32([[cell, cell], [cell * (cols + 1), cell], [cell * (cols + 1), cell * (rows + 1)],
+                      [cell, cell * (rows + 1)]])
+    metres = np.float32([[0, 0, 0], [cols * square, 0, 0], [cols * square, rows * square, 0], [0, rows * square, 0]])
+    # the inner corners start one square in: shift so the pattern's (0, 0) inner corner is at metres (0, 0)
+    metres -= np.float32([square, square, 0])
+    rng = np.random.default_rng(1)
+    views = []
+    for _ in range(n):
+        rvec = rng.uniform(-0.35, 0.35, 3)
+        tvec = np.array([rng.uniform(-0.1, 0.05), rng.uniform(-0.1, 0.05), rng.uniform(0.55, 0.8)])
+        dst, _ = cv2.projectPoints(metres, rvec, tvec, K, None)
+        warp = cv2.getPerspectiveTransform(src, dst.reshape(-1, 2).astype(np.float32))
+        views.append(cv2.warpPerspective(pattern, warp, (W, H), borderValue=128))
+    return views
+
+
+def test_intrinsics_from_chessboard_views_recover_the_camera_matrix():
+    K = np.array([[FX, 0, CX], [0, FX, 240.0], [0, 0, 1]])
+    intrinsics, rms = calibrate_intrinsics(_chessboard_views(K), (9, 6), 0.03)
+    assert rms < 0.5
+    assert intrinsics["fx"] == pytest.approx(FX, rel=0.02) and intrinsics["fy"] == pytest.approx(FX, rel=0.02)
+    assert intrinsics["cx"] == pytest.approx(CX, abs=5) and intrinsics["cy"] == pytest.approx(240.0, abs=5)
+
+
+def test_too_few_chessboard_views_is_an_error():
+    from gazefg.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"found in 0 of 2 images; at least 3"):
+        calibrate_intrinsics([np.zeros((H, W), np.uint8)] * 2, (9, 6), 0.03)
+
+
+def test_calibration_results_are_written_into_the_right_camera_table(tmp_path, servo_bus, rosbridge):
+    from gazefg.hw.config import load_robot_config
+
+    from .conftest import write_config
+
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    set_camera_key(config, 1, "pan_offset_deg", "2.5")
+    set_camera_key(config, 1, "pan_offset_deg", "-1.25")  # replaced, not added twice
+    set_camera_key(config, 2, "intrinsics", "{ fx = 510.0, fy = 511.0, cx = 320.0, cy = 240.0, dist = [0.1] }")
+    loaded = load_robot_config(config)
+    assert [round(math.degrees(c.pan_offset_rad), 3) for c in loaded.cameras] == [0.0, -1.25, 0.0]
+    assert loaded.cameras[2].intrinsics == {"fx": 510.0, "fy": 511.0, "cx": 320.0, "cy": 240.0, "dist": [0.1]}
+    assert config.read_text().count("pan_offset_deg") == 1
