@@ -18,6 +18,9 @@ __all__ = ["main", "COMMANDS"]
 
 #: subcommand → module providing HELP, add_arguments(parser), run(args).
 COMMANDS: dict[str, str] = {
+    "run": "gazefg.commands.run",
+    "study": "gazefg.commands.study",
+    "plot": "gazefg.commands.plot",
     "robot": "gazefg.commands.robot",
     "log": "gazefg.commands.log",
     "calibrate-pan": "gazefg.commands.calibrate_pan",
