@@ -42,7 +42,9 @@ def test_log_holds_images_belief_odometry_and_reads_back_in_foxglove_schemas(tmp
     assert name == "foxglove.SceneUpdate" and len(scene.entities) == 2  # one ellipse per landmark
     assert len(messages["/odom"]) == 3
     summary = capsys.readouterr().out
-    assert "3 steps, ended: step limit (3) reached" in summary and "modes: a 3" in summary
+    assert "3 steps, ended: step limit (3) reached" in summary
+    modes_line = next(line for line in summary.splitlines() if line.startswith("modes: "))
+    assert sum(int(part.split()[1]) for part in modes_line[len("modes: "):].split(", ")) == 3
     # `gazefg log summary` prints the same
     assert main(["log", "summary", str(log_path)]) == 0
     assert "images: left 3, middle 3, right 3" in capsys.readouterr().out
