@@ -25,10 +25,25 @@ def _run(config, tmp_path, *extra) -> tuple[int, object]:
     return code, read_log(log)
 
 
-def _after(seconds: float, action) -> threading.Timer:
-    timer = threading.Timer(seconds, action)
-    timer.start()
-    return timer
+class _OnceRunning(threading.Thread):
+    """Runs ``action`` once the robot has sent ``commands`` base commands (it is stepping), so a fault
+    lands mid-run however slowly the devices opened."""
+
+    def __init__(self, fake, action, commands: int = 2):
+        super().__init__(daemon=True)
+        self.fake, self.action, self.commands = fake, action, commands
+        self.stopped = threading.Event()
+        self.start()
+
+    def run(self):
+        while not self.stopped.is_set():
+            if len(self.fake.commands) >= self.commands:
+                self.action()
+                return
+            time.sleep(0.01)
+
+    def cancel(self):
+        self.stopped.set()
 
 
 def _base_stopped(fake) -> bool:
@@ -54,7 +69,7 @@ def test_a_clean_run_drives_steps_and_logs_them(tmp_path, servo_bus, rosbridge, 
 
 def test_servo_that_stops_answering_stops_the_base_and_names_id_and_port(tmp_path, servo_bus, rosbridge, capsys):
     config = write_config(tmp_path, servo_bus, rosbridge)
-    timer = _after(0.8, lambda: servo_bus.silence(2))
+    timer = _OnceRunning(rosbridge, lambda: servo_bus.silence(2))
     try:
         code, log = _run(config, tmp_path)
     finally:
@@ -95,7 +110,7 @@ def test_rosbridge_loss_stops_commands_reconnects_and_integrates_the_gap(tmp_pat
         time.sleep(1.0)
         rosbridge.available = True
 
-    timer = _after(0.6, outage)
+    timer = _OnceRunning(rosbridge, outage)
     try:
         code, log = _run(config, tmp_path, "--steps", "8")
     finally:
@@ -118,7 +133,7 @@ def test_rosbridge_gone_for_good_is_a_fault_naming_host_and_port(tmp_path, servo
         rosbridge.available = False
         rosbridge.drop_clients()
 
-    timer = _after(0.6, gone)
+    timer = _OnceRunning(rosbridge, gone)
     try:
         code, log = _run(config, tmp_path)
     finally:
