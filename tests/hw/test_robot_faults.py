@@ -171,3 +171,10 @@ def test_a_bad_config_is_rejected_before_anything_moves(tmp_path, servo_bus, ros
     assert re.search(message, err[0]), err[0]
     assert servo_bus.packets == packets and rosbridge.clients == 0 and not rosbridge.commands
     assert not (tmp_path / "run.mcap").exists()
+
+
+def test_check_validates_without_opening_anything(tmp_path, servo_bus, rosbridge, capsys):
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    assert main(["robot", str(config), "--check"]) == 0
+    assert "ok (3 cameras, 2 landmarks" in capsys.readouterr().out
+    assert servo_bus.packets == 0 and rosbridge.clients == 0
