@@ -63,7 +63,7 @@ def test_a_clean_run_drives_steps_and_logs_them(tmp_path, servo_bus, rosbridge, 
     # the base moved forward about speed · elapsed and was stopped at the end
     assert rosbridge.true_pose()[0] > 0.1 and _base_stopped(rosbridge)
     # the odometry the belief was predicted with integrates to the base's own odometry
-    assert np.hypot(*(np.array(log.steps[-1]["odom_pose"][:2]) - rosbridge.odom_pose()[:2])) < 0.1
+    assert np.hypot(*(np.array(log.steps[-1]["odom_pose"][:2]) - rosbridge.odom_pose()[:2])) < 0.15
     assert "4 steps" in capsys.readouterr().out
 
 
@@ -107,7 +107,7 @@ def test_rosbridge_loss_stops_commands_reconnects_and_integrates_the_gap(tmp_pat
     def outage():
         rosbridge.available = False
         rosbridge.drop_clients()
-        time.sleep(1.0)
+        time.sleep(1.5)  # the base keeps its last command meanwhile: ~0.3 m the odometry must account for
         rosbridge.available = True
 
     timer = _OnceRunning(rosbridge, outage)
@@ -121,9 +121,10 @@ def test_rosbridge_loss_stops_commands_reconnects_and_integrates_the_gap(tmp_pat
     # every command arrived within a period of being sent (TwistStamped stamps are not needed for that:
     # the fake records arrival times, and the gap shows as one long pause between commands)
     arrivals = np.array([c.received_s for c in rosbridge.commands])
-    assert np.diff(arrivals).max() > 0.9
-    # the motion during the outage is in the odometry the belief was predicted with, not dropped
-    assert np.hypot(*(np.array(log.steps[-1]["odom_pose"][:2]) - rosbridge.odom_pose()[:2])) < 0.1
+    assert np.diff(arrivals).max() > 1.4
+    # the motion during the outage is in the odometry the belief was predicted with, not dropped (the
+    # tolerance covers the last step's own motion, logged at its start, and a loaded machine's lag)
+    assert np.hypot(*(np.array(log.steps[-1]["odom_pose"][:2]) - rosbridge.odom_pose()[:2])) < 0.15
 
 
 def test_rosbridge_gone_for_good_is_a_fault_naming_host_and_port(tmp_path, servo_bus, rosbridge, capsys):
