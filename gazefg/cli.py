@@ -21,6 +21,10 @@ COMMANDS: dict[str, str] = {
     "run": "gazefg.commands.run",
     "study": "gazefg.commands.study",
     "plot": "gazefg.commands.plot",
+    "robot": "gazefg.commands.robot",
+    "log": "gazefg.commands.log",
+    "calibrate-pan": "gazefg.commands.calibrate_pan",
+    "calibrate-camera": "gazefg.commands.calibrate_camera",
 }
 
 
