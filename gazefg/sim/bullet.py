@@ -1,0 +1,518 @@
+"""The pybullet world: the scenario rendered, observed through the robot's own perception pipeline.
+
+A two-wheeled differential-drive robot (``gazefg/data/diffbot.urdf``) drives on a ground plane among
+upright plates carrying markers (QR by default, ArUco as an option) and a few plain distractor
+objects. Its three cameras sit on pan joints whose speed is limited, so a mode change takes time.
+Each step the world renders the three cameras (pybullet's CPU TinyRenderer, no display), runs
+:mod:`gazefg.perception` on the images — the same code the robot runs — and returns what it found.
+
+What differs from the kinematic world, on purpose:
+
+- Observations are what the detector decoded, not what the rig's cones contain. Both are recorded
+  per step (:meth:`BulletWorld.step_info`), so a study can count where they disagree (occlusion,
+  decode failures, range, viewing angle).
+- The odometry returned by :meth:`BulletWorld.apply` comes from the wheel encoders, not from the
+  commanded control. The executed wheel speeds carry noise whose (v, ω) covariance is SPEC.md's Q.
+  The robot drives an arc, while the estimator's model moves forward then turns: the difference
+  (at most ``v·dt·ω·dt/2``, 3 cm at 0.1 m/s and 0.6 rad/s) is left to Q, as on the real robot.
+- Bearings use each camera's *measured* pan angle, and an image taken while a camera still moves
+  is flagged.
+
+Landmark plates and distractors have no collision shape: the robot is told to drive to the
+landmarks' positions and passes through them, as the paper's point landmarks allow. Each plate
+faces the point the robot comes from (the previous landmark, the start for the first), since a
+QR code cannot be decoded beyond ~50° off its normal.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import ConfigError
+from ..models import effective_control_cov, to_robot_frame, wrap_angle
+from ..perception import Intrinsics, MarkerDetector, PanCamera, Perception, PerceptionResult, marker_pattern
+from ..perception.markers import MARKER_KINDS, check_marker_ids
+from ..rig import Rig
+from ..scenario import Scenario
+from ..types import Control, Observation
+from ..world import Truth, VisitTracker
+from ._pybullet import connect_direct, pybullet
+
+__all__ = ["BulletWorld", "Frame", "DEFAULT_BEARING_SIGMA_DEG", "FLOORS"]
+
+#: Per-camera bearing noise the estimator is told, deg: the pipeline's measured bearing error at
+#: 640×480 (``bench/perception.py``, README), rounded up to cover its tail.
+DEFAULT_BEARING_SIGMA_DEG = 0.05
+
+FLOORS = ("plain", "mesh", "none")
+
+# The robot as the URDF builds it (m).
+_WHEEL_RADIUS_M = 0.05
+_TRACK_M = 0.26
+_CAMERA_HEIGHT_M = 0.40  # optical centres above the ground: axle height + the pan joints' z
+_PAN_JOINTS = ("left_pan", "middle_pan", "right_pan")
+_WHEEL_JOINTS = ("left_wheel_joint", "right_wheel_joint")
+_WHEEL_TORQUE_NM = 5.0
+_PAN_TORQUE_NM = 2.0
+# A camera is "moving" when its pan is this far from the target or turns at least this fast.
+_PAN_SETTLED_RAD = np.radians(0.2)
+_PAN_STILL_RAD_S = np.radians(1.0)
+_NEAR_M, _FAR_M = 0.05, 30.0
+# Light from above and in front; a high ambient term keeps plates facing any way readable.
+_LIGHT = dict(lightDirection=[1.0, 0.5, 2.0], lightColor=[1.0, 1.0, 1.0], lightAmbientCoeff=0.75,
+              lightDiffuseCoeff=0.35, lightSpecularCoeff=0.0)
+# The "mesh" floor is a grid of cells: TinyRenderer drops a triangle with a vertex behind the camera
+# and scans each triangle's whole screen bounding box, so one big quad is both holed and slow.
+_FLOOR_CELL_M = 0.5
+_FLOOR_MARGIN_M = 6.0
+_FLOOR_RGBA = (0.55, 0.55, 0.5, 1.0)
+#: The "plain" floor's colour: what TinyRenderer draws the "mesh" floor as under _LIGHT.
+_FLOOR_RGB = np.array([147, 147, 134], dtype=np.uint8)
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One step's images and what perception made of them (kept for figures and inspection).
+
+    Attributes:
+        images: one RGB image per camera, (H, W, 3) uint8, as the detector saw it (blur/noise applied).
+        gaze_rad: the pan angle the mode asked of each camera, (C,), rad.
+        pan_rad: measured pan angle of each camera, (C,), rad.
+        moving: whether each camera was still panning when its image was taken, (C,).
+        cone: which cameras' cones (the rig's model) contain each landmark, (N, C).
+        result: the perception result (observations, detector reports, what was seen).
+    """
+
+    images: tuple[np.ndarray, ...]
+    gaze_rad: np.ndarray
+    pan_rad: np.ndarray
+    moving: np.ndarray
+    cone: np.ndarray
+    result: PerceptionResult
+
+
+def _finite(key: str, value, low: float, *, strict: bool = True) -> float:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+    if not ok or (value <= low if strict else value < low):
+        raise ConfigError(f"must be a finite number {'>' if strict else '>='} {low:g}, got {value!r}", key=key)
+    return float(value)
+
+
+class BulletWorld:
+    """The scenario in pybullet, seen through rendered cameras and the marker detector.
+
+    Args:
+        scenario: start pose, true landmark positions and their marker ids.
+        rig: the reward's model of the cameras (cones, modes); its cone test is recorded beside what
+            the detector found. It must have three cameras (the robot carries three).
+        control_cov: Q, covariance of the executed (v, ω) around the commanded one, (2, 2),
+            (m/s)² and (rad/s)²; realised as noise on the two wheel speeds.
+        dt: step length, s.
+        resolution: image width and height, px.
+        hfov_deg: horizontal angle of view of the cameras, deg.
+        baseline_m: distance between neighbouring cameras (left, middle, right), m.
+        marker: ``"qr"`` or ``"aruco"``.
+        marker_size_m: side of the code (without its quiet zone), m.
+        marker_height_m: height of the marker's centre above the ground, m.
+        texture_px: approximate side of each marker's texture, px (whole modules are kept).
+        pan_rate_deg_s: the pan joints' top speed, deg/s.
+        blur_sigma_px: Gaussian blur of each image (σ, px); 0 = none.
+        noise_sigma: Gaussian pixel noise (σ, grey levels of 255); 0 = none.
+        floor: how the ground looks: ``"plain"`` (uniform grey, painted into the pixels where the
+            renderer drew nothing and the view ray points down — what a flat, evenly lit plane
+            renders as, without its cost), ``"mesh"`` (the same plane as rendered geometry: three
+            to four times slower at 640×480) or ``"none"`` (invisible).
+        distractors: number of plain boxes and cylinders placed off the path at each reset.
+        bearing_sigma_deg: the bearing noise the observations declare to the estimator, deg.
+        physics_hz: physics steps per second.
+        encoder_ticks: wheel encoder resolution, ticks per revolution.
+        visit_radius: a landmark is visited once the true robot is this close to it, m.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        rig: Rig,
+        *,
+        control_cov: np.ndarray = np.diag([0.01, 0.01]),
+        dt: float = 1.0,
+        resolution: tuple[int, int] = (640, 480),
+        hfov_deg: float = 50.0,
+        baseline_m: float = 0.15,
+        marker: str = "qr",
+        marker_size_m: float = 0.25,
+        marker_height_m: float = 0.40,
+        texture_px: int = 256,
+        pan_rate_deg_s: float = 60.0,
+        blur_sigma_px: float = 0.0,
+        noise_sigma: float = 0.0,
+        floor: str = "plain",
+        distractors: int = 4,
+        bearing_sigma_deg: float = DEFAULT_BEARING_SIGMA_DEG,
+        physics_hz: int = 240,
+        encoder_ticks: int = 4096,
+        visit_radius: float = 0.3,
+    ):
+        if len(rig.cameras) != len(_PAN_JOINTS):
+            raise ConfigError(f"the bullet world's robot carries {len(_PAN_JOINTS)} cameras; the rig has "
+                              f"{len(rig.cameras)}", key="rig")
+        if (not isinstance(resolution, (list, tuple)) or len(resolution) != 2
+                or not all(isinstance(r, int) and not isinstance(r, bool) and r >= 16 for r in resolution)):
+            raise ConfigError(f"must be [width, height], two integers >= 16 px, got {resolution!r}", key="resolution")
+        if marker not in MARKER_KINDS:
+            raise ConfigError(f"unknown marker kind {marker!r}; allowed: {', '.join(MARKER_KINDS)}", key="marker")
+        check_marker_ids(marker, scenario.marker_ids, key="marker")
+        if floor not in FLOORS:
+            raise ConfigError(f"unknown floor {floor!r}; allowed: {', '.join(FLOORS)}", key="floor")
+        for key, value, low in (("texture_px", texture_px, 8), ("physics_hz", physics_hz, 10),
+                                ("encoder_ticks", encoder_ticks, 1), ("distractors", distractors, 0)):
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ConfigError(f"must be an integer >= {low}, got {value!r}", key=key)
+        self.scenario = scenario
+        self.rig = rig
+        self.control_cov = np.asarray(control_cov, dtype=float).reshape(2, 2)
+        self.dt = _finite("dt", dt, 0.0)
+        self.substeps = int(round(self.dt * physics_hz))
+        if self.substeps < 1 or abs(self.substeps - self.dt * physics_hz) > 1e-6:
+            raise ConfigError(f"dt·physics_hz must be a whole number of physics steps, got {self.dt}·{physics_hz}",
+                              key="physics_hz")
+        self.resolution = (int(resolution[0]), int(resolution[1]))
+        self.hfov_rad = np.radians(_finite("hfov_deg", hfov_deg, 0.0))
+        if self.hfov_rad >= np.pi:
+            raise ConfigError(f"must be below 180°, got {hfov_deg!r}", key="hfov_deg")
+        self.baseline_m = _finite("baseline_m", baseline_m, 0.0)
+        self.marker = marker
+        self.marker_size_m = _finite("marker_size_m", marker_size_m, 0.0)
+        self.marker_height_m = _finite("marker_height_m", marker_height_m, 0.0)
+        half_plate = 0.5 * self.marker_size_m * marker_pattern(marker, scenario.marker_ids[0]).plate_ratio
+        if self.marker_height_m <= half_plate:
+            raise ConfigError(f"must exceed half the plate's side ({half_plate:.3f} m) so the plate clears the "
+                              f"ground, got {marker_height_m!r}", key="marker_height_m")
+        self.texture_px = texture_px
+        self.pan_rate_rad_s = np.radians(_finite("pan_rate_deg_s", pan_rate_deg_s, 0.0))
+        self.blur_sigma_px = _finite("blur_sigma_px", blur_sigma_px, 0.0, strict=False)
+        self.noise_sigma = _finite("noise_sigma", noise_sigma, 0.0, strict=False)
+        self.floor = floor
+        self.n_distractors = distractors
+        self.bearing_sigma_rad = np.radians(_finite("bearing_sigma_deg", bearing_sigma_deg, 0.0))
+        self.physics_hz = physics_hz
+        self.encoder_ticks = encoder_ticks
+        self.visit_radius = _finite("visit_radius", visit_radius, 0.0)
+
+        width, height = self.resolution
+        # Optical centres on the pan axes, left to right: y = +b, 0, −b.
+        self.camera_offsets = np.array([[0.0, self.baseline_m * (1 - c)] for c in range(len(_PAN_JOINTS))])
+        # TinyRenderer's principal point sits at (W/2, H/2 − 1) in OpenCV's pixel convention (notes).
+        intrinsics = Intrinsics.from_hfov(width, height, self.hfov_rad, cx=width / 2.0, cy=height / 2.0 - 1.0)
+        self.perception = Perception(
+            [PanCamera(intrinsics, tuple(o)) for o in self.camera_offsets],
+            MarkerDetector(marker, known_ids=scenario.marker_ids),
+            scenario.marker_ids,
+            self.bearing_sigma_rad,
+        )
+        # Each pixel's view ray in the camera link's frame (x forward, y left, z up), for the floor.
+        u, v = np.meshgrid(np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
+        self._rays = (np.float32(intrinsics.fx), intrinsics.cx - u, intrinsics.cy - v)
+        vfov_deg = np.degrees(2.0 * np.arctan(np.tan(0.5 * self.hfov_rad) * height / width))
+        self._projection = pybullet.computeProjectionMatrixFOV(vfov_deg, width / height, _NEAR_M, _FAR_M)
+
+        self._files = tempfile.TemporaryDirectory(prefix="gazefg-bullet-")
+        self._p = connect_direct()
+        self._build_scene()
+        self.last_frame: Frame | None = None
+        self.reset(0)
+
+    # --- the scene -------------------------------------------------------------------------------
+    def _build_scene(self) -> None:
+        p = self._p
+        p.setGravity(0.0, 0.0, -9.81)
+        p.setTimeStep(1.0 / self.physics_hz)
+        points = np.vstack([self.scenario.start[:2], self.scenario.landmarks])
+        self._area = (points.min(axis=0) - _FLOOR_MARGIN_M, points.max(axis=0) + _FLOOR_MARGIN_M)
+        ground = p.createCollisionShape(pybullet.GEOM_PLANE)
+        p.createMultiBody(0, ground, self._floor_visual(), [0.0, 0.0, 0.0])
+        p.changeDynamics(0, -1, lateralFriction=1.0)
+
+        self._robot = self._load_robot()
+        joints = {p.getJointInfo(self._robot, j)[1].decode(): j for j in range(p.getNumJoints(self._robot))}
+        self._wheels = [joints[name] for name in _WHEEL_JOINTS]
+        self._pans = [joints[name] for name in _PAN_JOINTS]
+        for j, (mark, marker_id) in enumerate(zip(self.scenario.landmarks, self.scenario.marker_ids)):
+            came_from = self.scenario.start[:2] if j == 0 else self.scenario.landmarks[j - 1]
+            facing = came_from - mark
+            yaw = float(np.arctan2(facing[1], facing[0])) if np.hypot(*facing) > 1e-9 else 0.0
+            self._add_plate(mark, yaw, marker_id)
+        self._distractor_ids: list[int] = []
+
+    def _floor_visual(self) -> int:
+        p = self._p
+        if self.floor != "mesh":
+            # A body without a visual shape is drawn from its collision shape: give it an invisible one.
+            return p.createVisualShape(pybullet.GEOM_SPHERE, radius=1e-3, rgbaColor=[0, 0, 0, 0])
+        lo, hi = self._area
+        xs = np.arange(lo[0], hi[0] + _FLOOR_CELL_M, _FLOOR_CELL_M)
+        ys = np.arange(lo[1], hi[1] + _FLOOR_CELL_M, _FLOOR_CELL_M)
+        nx, ny = len(xs), len(ys)
+        vertices = [[x, y, 0.0] for y in ys for x in xs]
+        indices = []
+        for iy in range(ny - 1):
+            for ix in range(nx - 1):
+                a = iy * nx + ix
+                indices += [a, a + 1, a + nx + 1, a, a + nx + 1, a + nx]  # counter-clockwise from above
+        return p.createVisualShape(pybullet.GEOM_MESH, vertices=vertices, indices=indices,
+                                   normals=[[0.0, 0.0, 1.0]] * len(vertices), rgbaColor=list(_FLOOR_RGBA))
+
+    def _load_robot(self) -> int:
+        # The shipped URDF has the default baseline; rewrite the pan joints' y for the configured one.
+        tree = ET.parse(resources.files("gazefg").joinpath("data/diffbot.urdf"))
+        for joint in tree.getroot().iter("joint"):
+            name = joint.get("name")
+            if name in _PAN_JOINTS:
+                origin = joint.find("origin")
+                x, _, z = origin.get("xyz").split()
+                y = self.camera_offsets[_PAN_JOINTS.index(name), 1]
+                origin.set("xyz", f"{x} {y:.6f} {z}")
+        path = Path(self._files.name) / "diffbot.urdf"
+        tree.write(path)
+        return self._p.loadURDF(str(path), [0.0, 0.0, _WHEEL_RADIUS_M], flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+
+    def _add_plate(self, position: np.ndarray, yaw: float, marker_id: int) -> None:
+        """A textured marker quad facing ``yaw`` on a dark backing plate and a post (visual only)."""
+        p = self._p
+        pattern = marker_pattern(self.marker, marker_id)
+        px = max(1, round(self.texture_px / pattern.modules.shape[0]))
+        texture = Path(self._files.name) / f"marker_{marker_id}.png"
+        cv2.imwrite(str(texture), cv2.cvtColor(pattern.image(px), cv2.COLOR_GRAY2BGR))
+        h = 0.5 * self.marker_size_m * pattern.plate_ratio
+        z = self.marker_height_m
+        quat = pybullet.getQuaternionFromEuler([0.0, 0.0, yaw])
+        back = -np.array([np.cos(yaw), np.sin(yaw)])  # behind the face
+        # Seen from its front (+x), the quad's triangles run counter-clockwise (else culled); uv
+        # (0, 1) is the PNG's top-left, so the code is upright and not mirrored (notes).
+        face = p.createVisualShape(
+            pybullet.GEOM_MESH, vertices=[[0, -h, h], [0, h, h], [0, h, -h], [0, -h, -h]],
+            indices=[0, 3, 2, 0, 2, 1], uvs=[[0, 1], [1, 1], [1, 0], [0, 0]], normals=[[1, 0, 0]] * 4,
+        )
+        body = p.createMultiBody(0, -1, face, [position[0], position[1], z], quat)
+        p.changeVisualShape(body, -1, textureUniqueId=p.loadTexture(str(texture)))
+        margin, thick = 0.02, 0.01
+        plate = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=[thick / 2, h + margin, h + margin],
+                                    rgbaColor=[0.2, 0.2, 0.22, 1.0])
+        centre = position + back * (thick / 2 + 1e-3)
+        p.createMultiBody(0, -1, plate, [centre[0], centre[1], z], quat)
+        post_len = z - h - margin
+        post = p.createVisualShape(pybullet.GEOM_CYLINDER, radius=0.015, length=post_len,
+                                   rgbaColor=[0.3, 0.3, 0.3, 1.0])
+        foot = position + back * 0.03
+        p.createMultiBody(0, -1, post, [foot[0], foot[1], post_len / 2])
+
+    def _place_distractors(self, rng: np.random.Generator) -> None:
+        """Plain boxes and cylinders, at least 0.6 m from every landmark and from the straight path."""
+        p = self._p
+        for body in self._distractor_ids:
+            p.removeBody(body)
+        self._distractor_ids = []
+        waypoints = np.vstack([self.scenario.start[:2], self.scenario.landmarks])
+        lo, hi = self._area[0] + _FLOOR_MARGIN_M - 1.5, self._area[1] - _FLOOR_MARGIN_M + 1.5
+        for _ in range(self.n_distractors):
+            for _attempt in range(50):
+                xy = rng.uniform(lo, hi)
+                if _distance_to_path(xy, waypoints) >= 0.6:
+                    break
+            else:
+                continue  # a crowded course: leave this one out
+            height = rng.uniform(0.3, 1.0)
+            colour = [*rng.uniform(0.2, 0.9, 3), 1.0]
+            if rng.random() < 0.5:
+                half = rng.uniform(0.08, 0.25, 2)
+                shape = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=[*half, height / 2], rgbaColor=colour)
+            else:
+                shape = p.createVisualShape(pybullet.GEOM_CYLINDER, radius=rng.uniform(0.08, 0.2), length=height,
+                                            rgbaColor=colour)
+            yaw = rng.uniform(-np.pi, np.pi)
+            self._distractor_ids.append(
+                p.createMultiBody(0, -1, shape, [xy[0], xy[1], height / 2], pybullet.getQuaternionFromEuler([0, 0, yaw]))
+            )
+
+    # --- the World protocol ----------------------------------------------------------------------
+    def reset(self, seed: int) -> None:
+        # The motion stream is the kinematic world's: the same seed gives the same executed-control
+        # draws in both worlds. Image noise and the distractor layout have streams of their own.
+        motion, sensing, scene = np.random.SeedSequence([int(seed), 0]).spawn(3)
+        self._motion_rng = np.random.default_rng(motion)
+        self._sensing_rng = np.random.default_rng(sensing)
+        self._place_distractors(np.random.default_rng(scene))
+        self._t_physics_ms = 0.0
+        self.teleport(self.scenario.start, np.zeros(len(self._pans)))
+        for _ in range(self.physics_hz // 10):  # let the contacts settle (0.1 s, wheels held)
+            self._p.stepSimulation()
+        self._ticks = self._encoder_ticks()
+        self._visits = VisitTracker(self.scenario.landmarks, self.visit_radius)
+        self._visits.update(self._pose())
+
+    def teleport(self, pose: np.ndarray, pan_rad: np.ndarray) -> None:
+        """Put the robot at rest at world pose ``(x, y, θ)`` (m, rad) with its cameras at ``pan_rad``
+        (C,), rad — for calibration and tests; it does not count as driving (no visits, no odometry)."""
+        p = self._p
+        x, y, heading = np.asarray(pose, dtype=float)
+        p.resetBasePositionAndOrientation(self._robot, [x, y, _WHEEL_RADIUS_M],
+                                          pybullet.getQuaternionFromEuler([0.0, 0.0, heading]))
+        p.resetBaseVelocity(self._robot, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        self._pan_target = np.asarray(pan_rad, dtype=float).reshape(-1).copy()
+        for joint in range(p.getNumJoints(self._robot)):
+            p.resetJointState(self._robot, joint, 0.0, 0.0)
+        for joint, angle in zip(self._pans, self._pan_target):
+            p.resetJointState(self._robot, joint, float(angle), 0.0)
+        self._drive(np.zeros(2), self._pan_target)
+        self._ticks = self._encoder_ticks()
+        self.last_frame = None
+        self._info = self._stats(None, 0.0, 0.0)
+
+    def observe(self, gaze: np.ndarray) -> list[Observation]:
+        gaze = np.asarray(gaze, dtype=float).reshape(-1)
+        tic = time.perf_counter()
+        states = self._p.getJointStates(self._robot, self._pans)
+        pan = np.array([s[0] for s in states])
+        moving = (np.abs(wrap_angle(pan - self._pan_target)) > _PAN_SETTLED_RAD) | (
+            np.abs([s[1] for s in states]) > _PAN_STILL_RAD_S)
+        images = tuple(self._degrade(self._render(link)) for link in self._pans)
+        t_render = time.perf_counter() - tic
+        tic = time.perf_counter()
+        result = self.perception.process(images, pan)
+        t_perception = time.perf_counter() - tic
+        cone = self.rig.visible(to_robot_frame(self.scenario.landmarks, self._pose()), gaze)
+        self.last_frame = Frame(images, gaze, pan, moving, cone, result)
+        self._info = self._stats(self.last_frame, 1e3 * t_render, 1e3 * t_perception)
+        return result.observations
+
+    def apply(self, control: Control, gaze: np.ndarray) -> Control:
+        # Always draw, so the noise of step t is the same whether or not the robot stopped earlier.
+        draw = self._motion_rng.standard_normal(2)
+        Q = effective_control_cov(control.v, control.omega, self.control_cov)
+        noise = np.linalg.cholesky(Q) @ draw if Q.any() else np.zeros(2)
+        v, omega = control.v + noise[0], control.omega + noise[1]
+        half_track = 0.5 * _TRACK_M
+        self._pan_target = np.asarray(gaze, dtype=float).reshape(-1).copy()
+        self._drive(np.array([v - omega * half_track, v + omega * half_track]) / _WHEEL_RADIUS_M, self._pan_target)
+        tic = time.perf_counter()
+        for _ in range(self.substeps):
+            self._p.stepSimulation()
+        self._t_physics_ms = 1e3 * (time.perf_counter() - tic)
+        self._visits.update(self._pose())
+        ticks = self._encoder_ticks()
+        turned = (ticks - self._ticks) * (2.0 * np.pi / self.encoder_ticks) * _WHEEL_RADIUS_M  # m per wheel
+        self._ticks = ticks
+        return Control(float(turned.mean() / self.dt), float((turned[1] - turned[0]) / _TRACK_M / self.dt))
+
+    def truth(self) -> Truth:
+        return Truth(self._pose(), self.scenario.landmarks.copy(), self._visits.visited.copy())
+
+    def step_info(self) -> dict[str, float | int | str]:
+        """Per-step statistics of the latest observation (all counts over cameras and landmarks):
+
+        ``det_markers`` decoded known markers (camera × landmark), ``det_landmarks`` landmarks decoded
+        by at least one camera, ``det_decode_failures`` codes located but not decoded,
+        ``det_unknown`` unknown payloads, ``det_rejected`` mirrored/turned or duplicate markers,
+        ``det_errors`` detector exceptions, ``det_unrefined`` markers whose corners could not be
+        refined, ``stereo_rejected`` camera pairs that did not triangulate; ``cone_pairs`` and
+        ``cone_landmarks`` the same as the rig's cones predict, ``cone_missed`` predicted but not
+        decoded, ``cone_extra`` decoded outside the cones; ``pan_moving`` cameras still panning,
+        ``pan_lag_deg`` the largest |measured − requested| pan; ``t_render_ms``, ``t_perception_ms``,
+        ``t_physics_ms`` wall times of the three renders, of perception, and of the last drive.
+        """
+        return dict(self._info)
+
+    def close(self) -> None:
+        if self._p is not None:
+            self._p.disconnect()
+            self._p = None
+        self._files.cleanup()
+
+    # --- internals -------------------------------------------------------------------------------
+    def _pose(self) -> np.ndarray:
+        position, orientation = self._p.getBasePositionAndOrientation(self._robot)
+        return np.array([position[0], position[1], pybullet.getEulerFromQuaternion(orientation)[2]])
+
+    def _encoder_ticks(self) -> np.ndarray:
+        angles = np.array([s[0] for s in self._p.getJointStates(self._robot, self._wheels)])
+        return np.floor(angles * self.encoder_ticks / (2.0 * np.pi))
+
+    def _drive(self, wheel_rad_s: np.ndarray, pan_rad: np.ndarray) -> None:
+        p = self._p
+        p.setJointMotorControlArray(self._robot, self._wheels, pybullet.VELOCITY_CONTROL,
+                                    targetVelocities=list(wheel_rad_s), forces=[_WHEEL_TORQUE_NM] * 2)
+        for joint, target in zip(self._pans, pan_rad):
+            p.setJointMotorControl2(self._robot, joint, pybullet.POSITION_CONTROL, targetPosition=float(target),
+                                    maxVelocity=self.pan_rate_rad_s, force=_PAN_TORQUE_NM)
+
+    def _render(self, link: int) -> np.ndarray:
+        state = self._p.getLinkState(self._robot, link, computeForwardKinematics=True)
+        eye, orientation = np.array(state[4]), state[5]
+        axes = np.array(pybullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        view = pybullet.computeViewMatrix(eye, eye + axes[:, 0], axes[:, 2])  # look along x, z up
+        width, height = self.resolution
+        # shadow is passed every time: pybullet keeps the last value, and shadows cost ×7 (notes).
+        _, _, rgba, depth, _ = self._p.getCameraImage(width, height, view, self._projection, shadow=0,
+                                                       renderer=pybullet.ER_TINY_RENDERER,
+                                                       flags=pybullet.ER_NO_SEGMENTATION_MASK, **_LIGHT)
+        rgb = np.ascontiguousarray(np.reshape(rgba, (height, width, 4))[:, :, :3])
+        if self.floor == "plain":
+            # Nothing drawn (depth at the far plane) and the ray heads down: the ray meets the floor.
+            fx, left, up = self._rays
+            down = axes[2, 0] * fx + axes[2, 1] * left + axes[2, 2] * up < 0.0
+            rgb[(np.reshape(depth, (height, width)) >= 1.0) & down] = _FLOOR_RGB
+        return rgb
+
+    def _degrade(self, image: np.ndarray) -> np.ndarray:
+        if self.blur_sigma_px > 0:
+            image = cv2.GaussianBlur(image, (0, 0), self.blur_sigma_px)
+        if self.noise_sigma > 0:
+            noisy = image + self._sensing_rng.normal(0.0, self.noise_sigma, image.shape)
+            image = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+        return image
+
+    def _stats(self, frame: Frame | None, t_render_ms: float, t_perception_ms: float) -> dict[str, float | int]:
+        if frame is None:
+            n, c = self.scenario.n_landmarks, len(self._pans)
+            seen = cone = np.zeros((n, c), dtype=bool)
+            reports, rejected, moving, lag = (), 0, np.zeros(c, bool), 0.0
+        else:
+            seen, cone, reports = frame.result.seen, frame.cone, frame.result.reports
+            rejected, moving = frame.result.stereo_rejected, frame.moving
+            lag = float(np.degrees(np.max(np.abs(wrap_angle(frame.pan_rad - frame.gaze_rad)))))
+        return {
+            "det_markers": int(seen.sum()),
+            "det_landmarks": int(seen.any(axis=1).sum()),
+            "det_decode_failures": sum(r.decode_failures for r in reports),
+            "det_unknown": sum(len(r.unknown) for r in reports),
+            "det_rejected": sum(r.rejected for r in reports),
+            "det_errors": sum(len(r.errors) for r in reports),
+            "det_unrefined": sum(not d.refined for r in reports for d in r.detections),
+            "stereo_rejected": int(rejected),
+            "cone_pairs": int(cone.sum()),
+            "cone_landmarks": int(cone.any(axis=1).sum()),
+            "cone_missed": int((cone & ~seen).sum()),
+            "cone_extra": int((seen & ~cone).sum()),
+            "pan_moving": int(moving.sum()),
+            "pan_lag_deg": round(lag, 3),
+            "t_render_ms": round(t_render_ms, 2),
+            "t_perception_ms": round(t_perception_ms, 2),
+            "t_physics_ms": round(self._t_physics_ms, 2),
+        }
+
+
+def _distance_to_path(point: np.ndarray, waypoints: np.ndarray) -> float:
+    """Distance from ``point`` (2,) to the polyline through ``waypoints`` (K, 2), m."""
+    a, b = waypoints[:-1], waypoints[1:]
+    ab = b - a
+    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+    s = np.clip(np.einsum("ij,ij->i", point - a, ab) / length2, 0.0, 1.0)
+    return float(np.min(np.hypot(*(a + s[:, None] * ab - point).T)))
