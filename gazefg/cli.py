@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "run": "gazefg.commands.run",
     "study": "gazefg.commands.study",
     "plot": "gazefg.commands.plot",
+    "detect": "gazefg.perception.cli",
 }
 
 

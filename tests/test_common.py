@@ -7,8 +7,8 @@ from gazefg.estimators import ESTIMATORS, make_estimator
 from gazefg.sim import WORLDS
 from gazefg.testing import check_estimator, check_world
 
-#: small, fast parameters for worlds whose defaults are expensive (none needed for the kinematic one)
-WORLD_TEST_PARAMS: dict[str, dict] = {}
+#: small, fast parameters for worlds whose defaults are expensive
+WORLD_TEST_PARAMS: dict[str, dict] = {"bullet": {"resolution": [160, 120], "distractors": 2}}
 
 
 @pytest.mark.parametrize("name", ESTIMATORS.names())

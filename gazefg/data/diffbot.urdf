@@ -11,8 +11,10 @@
 
   <link name="base_link">
     <inertial>
-      <!-- centre of mass on the axle: pybullet reports the base pose at the inertial frame -->
-      <origin xyz="0 0 0"/>
+      <!-- the centre of mass sits ahead of the axle, so the robot rests on its wheels and the front
+           caster (the rear caster, 3 mm higher, only stops it tipping back); pybullet reports the
+           base pose at this inertial frame, gazefg converts it back to the link frame -->
+      <origin xyz="0.03 0 0"/>
       <mass value="4.0"/>
       <inertia ixx="0.03" ixy="0" ixz="0" iyy="0.04" iyz="0" izz="0.05"/>
     </inertial>
@@ -28,15 +30,17 @@
   </link>
 
   <link name="left_wheel">
+    <contact><lateral_friction value="1.0"/></contact>
     <inertial><mass value="0.3"/><inertia ixx="2e-4" ixy="0" ixz="0" iyy="4e-4" iyz="0" izz="2e-4"/></inertial>
     <visual>
       <origin rpy="1.5707963 0 0"/>
       <geometry><cylinder radius="0.05" length="0.03"/></geometry>
       <material name="tyre"/>
     </visual>
+    <!-- a sphere touches the ground in one point on the wheel's mid-plane: the rolling radius and
+         the track are exactly the nominal ones (a cylinder touches at its rims, with a margin) -->
     <collision>
-      <origin rpy="1.5707963 0 0"/>
-      <geometry><cylinder radius="0.05" length="0.03"/></geometry>
+      <geometry><sphere radius="0.05"/></geometry>
     </collision>
   </link>
   <joint name="left_wheel_joint" type="continuous">
@@ -46,15 +50,17 @@
   </joint>
 
   <link name="right_wheel">
+    <contact><lateral_friction value="1.0"/></contact>
     <inertial><mass value="0.3"/><inertia ixx="2e-4" ixy="0" ixz="0" iyy="4e-4" iyz="0" izz="2e-4"/></inertial>
     <visual>
       <origin rpy="1.5707963 0 0"/>
       <geometry><cylinder radius="0.05" length="0.03"/></geometry>
       <material name="tyre"/>
     </visual>
+    <!-- a sphere touches the ground in one point on the wheel's mid-plane: the rolling radius and
+         the track are exactly the nominal ones (a cylinder touches at its rims, with a margin) -->
     <collision>
-      <origin rpy="1.5707963 0 0"/>
-      <geometry><cylinder radius="0.05" length="0.03"/></geometry>
+      <geometry><sphere radius="0.05"/></geometry>
     </collision>
   </link>
   <joint name="right_wheel_joint" type="continuous">
@@ -82,7 +88,7 @@
   </link>
   <joint name="rear_caster_joint" type="fixed">
     <parent link="base_link"/><child link="rear_caster"/>
-    <origin xyz="-0.12 0 -0.025"/>
+    <origin xyz="-0.12 0 -0.022"/>
   </joint>
 
   <!-- camera mast: cameras 0.40 m above the ground (0.35 m above the axle) -->

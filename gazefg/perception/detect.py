@@ -194,7 +194,7 @@ def _one_line(exc: Exception) -> str:
 
 def _align(gray: np.ndarray, corners: np.ndarray, pattern: MarkerPattern) -> np.ndarray | None:
     """Corners of ``pattern`` aligned to ``gray`` by ECC from the initial ``corners``; ``None`` when
-    the alignment does not converge or moves a corner implausibly far (more than half a module)."""
+    the alignment fits poorly or moves a corner implausibly far (more than a module)."""
     side_px = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
     module_px = side_px / pattern.code_modules
     scale = int(max(1, min(round(module_px), _TEMPLATE_PX // pattern.modules.shape[0])))
@@ -217,6 +217,8 @@ def _align(gray: np.ndarray, corners: np.ndarray, pattern: MarkerPattern) -> np.
     refined = cv2.perspectiveTransform(
         template_corners.reshape(-1, 1, 2).astype(np.float64), np.linalg.inv(shift) @ warp.astype(np.float64)
     ).reshape(4, 2)
-    if not np.all(np.isfinite(refined)) or cc < 0.5 or np.max(np.abs(refined - corners)) > max(1.0, 0.5 * module_px):
+    # OpenCV's guess of a QR code's fourth corner (the one without a finder pattern) is often a few
+    # pixels off, so a corner may move by up to a module; a worse fit shows as a low correlation.
+    if not np.all(np.isfinite(refined)) or cc < 0.8 or np.max(np.abs(refined - corners)) > max(2.0, module_px):
         return None
     return refined

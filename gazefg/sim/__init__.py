@@ -11,6 +11,7 @@ WORLDS = Registry(
     "world",
     {
         "kinematic": "gazefg.sim.kinematic:KinematicWorld",
+        "bullet": "gazefg.sim.bullet:BulletWorld",
     },
     context=("scenario", "rig", "control_cov", "dt"),
 )

@@ -50,7 +50,7 @@ __all__ = ["BulletWorld", "Frame", "DEFAULT_BEARING_SIGMA_DEG", "FLOORS"]
 
 #: Per-camera bearing noise the estimator is told, deg: the pipeline's measured bearing error at
 #: 640×480 (``bench/perception.py``, README), rounded up to cover its tail.
-DEFAULT_BEARING_SIGMA_DEG = 0.05
+DEFAULT_BEARING_SIGMA_DEG = 0.01
 
 FLOORS = ("plain", "mesh", "none")
 
@@ -60,7 +60,7 @@ _TRACK_M = 0.26
 _CAMERA_HEIGHT_M = 0.40  # optical centres above the ground: axle height + the pan joints' z
 _PAN_JOINTS = ("left_pan", "middle_pan", "right_pan")
 _WHEEL_JOINTS = ("left_wheel_joint", "right_wheel_joint")
-_WHEEL_TORQUE_NM = 5.0
+_WHEEL_TORQUE_NM = 0.5  # below what the tyres' grip takes: the wheels accelerate without slipping
 _PAN_TORQUE_NM = 2.0
 # A camera is "moving" when its pan is this far from the target or turns at least this fast.
 _PAN_SETTLED_RAD = np.radians(0.2)
@@ -148,7 +148,7 @@ class BulletWorld:
         hfov_deg: float = 50.0,
         baseline_m: float = 0.15,
         marker: str = "qr",
-        marker_size_m: float = 0.25,
+        marker_size_m: float = 0.30,
         marker_height_m: float = 0.40,
         texture_px: int = 256,
         pan_rate_deg_s: float = 60.0,
@@ -244,6 +244,7 @@ class BulletWorld:
         self._robot = self._load_robot()
         joints = {p.getJointInfo(self._robot, j)[1].decode(): j for j in range(p.getNumJoints(self._robot))}
         self._wheels = [joints[name] for name in _WHEEL_JOINTS]
+        self._com_offset = np.array(p.getDynamicsInfo(self._robot, -1)[3])  # base link frame → centre of mass
         self._pans = [joints[name] for name in _PAN_JOINTS]
         for j, (mark, marker_id) in enumerate(zip(self.scenario.landmarks, self.scenario.marker_ids)):
             came_from = self.scenario.start[:2] if j == 0 else self.scenario.landmarks[j - 1]
@@ -363,8 +364,10 @@ class BulletWorld:
         (C,), rad — for calibration and tests; it does not count as driving (no visits, no odometry)."""
         p = self._p
         x, y, heading = np.asarray(pose, dtype=float)
-        p.resetBasePositionAndOrientation(self._robot, [x, y, _WHEEL_RADIUS_M],
-                                          pybullet.getQuaternionFromEuler([0.0, 0.0, heading]))
+        orientation = pybullet.getQuaternionFromEuler([0.0, 0.0, heading])
+        axes = np.array(pybullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        p.resetBasePositionAndOrientation(self._robot, np.array([x, y, _WHEEL_RADIUS_M]) + axes @ self._com_offset,
+                                          orientation)
         p.resetBaseVelocity(self._robot, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
         self._pan_target = np.asarray(pan_rad, dtype=float).reshape(-1).copy()
         for joint in range(p.getNumJoints(self._robot)):
@@ -408,8 +411,12 @@ class BulletWorld:
         self._t_physics_ms = 1e3 * (time.perf_counter() - tic)
         self._visits.update(self._pose())
         ticks = self._encoder_ticks()
-        turned = (ticks - self._ticks) * (2.0 * np.pi / self.encoder_ticks) * _WHEEL_RADIUS_M  # m per wheel
+        counted = ticks - self._ticks
         self._ticks = ticks
+        # A held wheel still creeps by a tick now and then; reporting that as motion would make the
+        # estimator add a whole step of motion noise to a robot standing still.
+        counted[np.abs(counted) <= 1] = 0
+        turned = counted * (2.0 * np.pi / self.encoder_ticks) * _WHEEL_RADIUS_M  # m per wheel
         return Control(float(turned.mean() / self.dt), float((turned[1] - turned[0]) / _TRACK_M / self.dt))
 
     def truth(self) -> Truth:
@@ -438,8 +445,11 @@ class BulletWorld:
 
     # --- internals -------------------------------------------------------------------------------
     def _pose(self) -> np.ndarray:
+        """The robot-frame origin's world pose (x, y, θ): pybullet reports the base's centre of mass."""
         position, orientation = self._p.getBasePositionAndOrientation(self._robot)
-        return np.array([position[0], position[1], pybullet.getEulerFromQuaternion(orientation)[2]])
+        axes = np.array(pybullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        origin = np.asarray(position) - axes @ self._com_offset
+        return np.array([origin[0], origin[1], pybullet.getEulerFromQuaternion(orientation)[2]])
 
     def _encoder_ticks(self) -> np.ndarray:
         angles = np.array([s[0] for s in self._p.getJointStates(self._robot, self._wheels)])
