@@ -218,9 +218,9 @@ class BulletWorld:
             scenario.marker_ids,
             self.bearing_sigma_rad,
         )
-        # Each pixel's view ray in the camera link's frame (x forward, y left, z up), for the floor.
-        u, v = np.meshgrid(np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
-        self._rays = (np.float32(intrinsics.fx), intrinsics.cx - u, intrinsics.cy - v)
+        self._intrinsics = intrinsics
+        self._rows = np.arange(height, dtype=np.float32)[:, None]
+        self._columns_left = intrinsics.cx - np.arange(width, dtype=np.float32)  # cx − u, px
         vfov_deg = np.degrees(2.0 * np.arctan(np.tan(0.5 * self.hfov_rad) * height / width))
         self._projection = pybullet.computeProjectionMatrixFOV(vfov_deg, width / height, _NEAR_M, _FAR_M)
 
@@ -475,11 +475,21 @@ class BulletWorld:
                                                        flags=pybullet.ER_NO_SEGMENTATION_MASK, **_LIGHT)
         rgb = np.ascontiguousarray(np.reshape(rgba, (height, width, 4))[:, :, :3])
         if self.floor == "plain":
-            # Nothing drawn (depth at the far plane) and the ray heads down: the ray meets the floor.
-            fx, left, up = self._rays
-            down = axes[2, 0] * fx + axes[2, 1] * left + axes[2, 2] * up < 0.0
-            rgb[(np.reshape(depth, (height, width)) >= 1.0) & down] = _FLOOR_RGB
+            self._paint_floor(rgb, np.reshape(depth, (height, width)), axes[2])
         return rgb
+
+    def _paint_floor(self, rgb: np.ndarray, depth: np.ndarray, up: np.ndarray) -> None:
+        """Floor colour where nothing was drawn (depth at the far plane) and the view ray heads down.
+
+        The ray through pixel (u, v) is (fx, cx − u, cy − v) in the camera's frame (x forward, y left,
+        z up); with ``up`` the world's z axis in that frame, it heads down below the row
+        v*(u) = cy + (up_x·fx + up_y·(cx − u)) / up_z — the horizon (the cameras stay upright, up_z > 0).
+        """
+        k = self._intrinsics
+        horizon = k.cy + (up[0] * k.fx + up[1] * self._columns_left) / up[2]  # (W,), px
+        first = int(np.clip(np.floor(horizon.min()) + 1, 0, rgb.shape[0]))
+        below = (self._rows[first:] > horizon) & (depth[first:] >= 1.0)
+        np.copyto(rgb[first:], _FLOOR_RGB, where=below[..., None])
 
     def _degrade(self, image: np.ndarray) -> np.ndarray:
         if self.blur_sigma_px > 0:
