@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 EXTRAS ?= test
 
-.PHONY: demo test bench study clean
+.PHONY: demo test bench study study-bullet clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,14 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/decision.py --json out/bench/decision.json
+	$(PY) bench/bullet.py --json out/bench/bullet.json
+	$(PY) bench/perception.py --json out/bench/perception.json
+
+# The replication in the pybullet world (rendered cameras, real marker detection): about 20 min on
+# two cores. Tables, CSVs and figures in out/paper-bullet, plus the detector table and an image strip.
+study-bullet: $(STAMP)
+	$(VENV)/bin/gazefg study studies/paper-bullet.toml --out out/paper-bullet --overwrite
+	$(PY) studies/paper_bullet.py out/paper-bullet
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

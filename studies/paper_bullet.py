@@ -1,0 +1,96 @@
+"""Extras of the pybullet replication (``studies/paper-bullet.toml``): detector table and image strip.
+
+Run after the study (``make study-bullet`` does both)::
+
+    gazefg study studies/paper-bullet.toml --out out/paper-bullet
+    python studies/paper_bullet.py out/paper-bullet [--scenario prior-off] [--policy active] [--run 0]
+                                                    [--at 5,20,40]
+
+It prints and writes ``tables/detector.{csv,md}`` — per scenario and policy, how often the rig's
+cone model and the marker detector agreed — and re-runs one run of the study (same config, same
+seed: the same episode, checked against the saved modes) to save the three camera views at chosen
+steps as ``figures/image_strip_SCENARIO_POLICY.png``. By default the steps are those at which each
+landmark was first decoded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from gazefg.config import load_config
+from gazefg.loop import run_episode
+from gazefg.report import load_results
+from gazefg.sim.bullet_report import DETECTOR_HEADERS, detector_table, image_strip, write_detector_table
+from gazefg.study import RunSpec
+
+
+def capture(config, spec: RunSpec, steps_at: list[int] | None):
+    """Re-run ``spec``; the frames at ``steps_at`` (or at each landmark's first sighting) and the modes."""
+    scenario = config.scenario(spec.scenario)
+    rig = config.build_rig()
+    world = config.make_world(scenario, rig)
+    frames, modes, first_seen = {}, [], set()
+
+    def on_step(record) -> None:
+        modes.append(record.observed_mode)
+        new = set(record.seen) - first_seen
+        first_seen.update(record.seen)
+        if (steps_at is None and new) or (steps_at is not None and record.t in steps_at):
+            frames[record.t] = (record.t, record.observed_mode, world.last_frame)
+
+    try:
+        run_episode(world, config.make_belief(scenario, spec.estimator), config.make_policy(spec.policy, rig),
+                    config.make_navigator(scenario), rig, steps=config.study.steps, seed=spec.seed,
+                    dt=config.study.dt, initial_mode=config.study.initial_mode, on_step=on_step)
+    finally:
+        world.close()
+    return [frames[t] for t in sorted(frames)], modes, tuple(c.name for c in rig.cameras), scenario.marker_ids
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("out", help="the bullet study's output directory")
+    parser.add_argument("--config", help="the study config (default: the one the study was run with)")
+    parser.add_argument("--scenario", default="prior-off")
+    parser.add_argument("--policy", default="active")
+    parser.add_argument("--run", type=int, default=0)
+    parser.add_argument("--at", help="comma-separated steps for the image strip (default: first sightings)")
+    args = parser.parse_args()
+
+    results = load_results(args.out)
+    rows = detector_table(results)
+    if not rows:
+        print(f"{args.out}: no detector statistics (not a bullet study?)", file=sys.stderr)
+        return 2
+    print(" | ".join(DETECTOR_HEADERS.values()))
+    for row in rows:
+        print(" | ".join(f"{row[k]:.2f}" if isinstance(row[k], float) else str(row[k]) for k in DETECTOR_HEADERS))
+    written = write_detector_table(results, rows)
+
+    config = load_config(args.config or results.meta["config_path"])
+    plan = [RunSpec(**s) for s in results.meta["plan"]]
+    chosen = [s for s in plan if (s.scenario, s.policy, s.run) == (args.scenario, args.policy, args.run)]
+    if not chosen:
+        print(f"{args.out}: the study has no run {args.run} of {args.scenario} with {args.policy}", file=sys.stderr)
+        return 2
+    spec = chosen[0]
+    steps_at = None if args.at is None else [int(t) for t in args.at.split(",")]
+    frames, modes, cameras, marker_ids = capture(config, spec, steps_at)
+    saved = results.runs.get((spec.scenario, spec.policy, spec.estimator, spec.run))
+    if saved is not None and list(saved["observed_mode"]) != modes:
+        print("warning: the re-run's modes differ from the saved run's (was the config changed?)", file=sys.stderr)
+    if not frames:
+        print("no frames at the chosen steps", file=sys.stderr)
+        return 2
+    figure = results.out / "figures" / f"image_strip_{spec.scenario}_{spec.policy}.png"
+    title = (f"{results.meta['config']['study']['name']}: {spec.scenario}, {spec.policy} ({spec.estimator}), "
+             f"run {spec.run} — camera views (left, middle, right) with decoded markers")
+    written.append(image_strip(frames, cameras, marker_ids, title, figure))
+    print(f"wrote {', '.join(str(p) for p in written)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,65 @@
+"""The pybullet study config and its extras script run end to end (tiny: 1 run, few steps, low resolution)."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from gazefg.config import load_config
+from gazefg.files import read_csv
+from gazefg.rig import Rig
+from gazefg.scenario import scenario_from_dict
+from gazefg.sim.bullet import BulletWorld
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / "studies" / "paper-bullet.toml"
+
+
+def test_the_bullet_study_config_loads_with_its_world():
+    config = load_config(CONFIG)
+    assert config.study.world == "bullet" and config.worlds["bullet"]["resolution"] == [640, 480]
+    np.testing.assert_allclose(config.build_rig().camera_offsets, [[0, 0.15], [0, 0], [0, -0.15]])
+
+
+def test_the_bullet_study_and_its_extras_run(tmp_path):
+    text = CONFIG.read_text().replace("steps = 150", "steps = 8").replace("runs = 10", "runs = 1")
+    text = text.replace("resolution = [640, 480]", "resolution = [160, 120]")
+    text = text.replace('"scenarios/', f'"{ROOT / "studies" / "scenarios"}/')
+    config = tmp_path / "tiny.toml"
+    config.write_text(text)
+    out = tmp_path / "out"
+    study = subprocess.run([sys.executable, "-m", "gazefg.cli", "study", str(config), "--out", str(out),
+                            "--executor", "inline", "--no-progress"], capture_output=True, text=True, cwd=ROOT)
+    assert study.returncode == 0, study.stderr
+    steps = read_csv(out / "steps.csv")
+    assert len(steps) == 4 * 8
+    for column in ("det_markers", "cone_pairs", "cone_missed", "cone_extra", "det_decode_failures", "pan_moving"):
+        assert column in steps[0]
+    extras = subprocess.run([sys.executable, "studies/paper_bullet.py", str(out), "--at", "0,7"],
+                            capture_output=True, text=True, cwd=ROOT)
+    assert extras.returncode == 0, extras.stderr
+    assert "warning" not in extras.stderr  # the re-run reproduced the study's run
+    table = (out / "tables" / "detector.md").read_text().splitlines()
+    assert len(table) == 2 + 4 and "prior-off" in table[2]
+    strip = cv2.imread(str(out / "figures" / "image_strip_prior-off_active.png"))
+    assert strip is not None and strip.shape[0] > 100
+
+
+def test_detect_cli_prints_the_marker_and_its_bearing(tmp_path):
+    scenario = scenario_from_dict({"name": "one", "landmark": [
+        {"true": [2.0, 0.3], "prior_mean": [2.0, 0.3], "prior_var": 0.25, "marker_id": 7}]})
+    world = BulletWorld(scenario, Rig.paper(), distractors=0)
+    world.observe(np.zeros(3))
+    image = tmp_path / "middle.png"
+    cv2.imwrite(str(image), cv2.cvtColor(world.last_frame.images[1], cv2.COLOR_RGB2BGR))
+    world.close()
+    done = subprocess.run([sys.executable, "-m", "gazefg.cli", "detect", str(image), "--cx", "320"],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    row = next(line.split() for line in done.stdout.splitlines() if line.split()[:1] == ["7"])
+    assert abs(float(row[3]) - np.degrees(np.arctan2(0.3, 2.0))) < 0.2
+    missing = subprocess.run([sys.executable, "-m", "gazefg.cli", "detect", str(tmp_path / "nope.png")],
+                             capture_output=True, text=True, cwd=ROOT)
+    assert missing.returncode == 2 and missing.stderr.count("\n") == 1 and "image file not found" in missing.stderr
