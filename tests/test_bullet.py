@@ -218,6 +218,17 @@ def test_without_noise_the_robot_drives_the_commanded_control():
         world.close()
 
 
+def test_commanded_odometry_hands_back_the_command():
+    world = BulletWorld(TWO, Rig.paper(), control_cov=Q, resolution=[64, 48], distractors=0, odometry="commanded")
+    try:
+        u = Control(0.2, 0.3)
+        before = world.truth().pose
+        assert world.apply(u, np.zeros(3)) == u
+        assert true_motion(before, world.truth().pose) != pytest.approx((0.2, 0.3), abs=1e-3)  # noise was driven
+    finally:
+        world.close()
+
+
 def episode(world, scenario, policy: str, steps: int, seed: int, rig: Rig):
     means, covs = scenario.robot_frame_prior()
     belief = make_estimator("ekf", means, covs, control_cov=Q)
@@ -239,6 +250,7 @@ def test_a_short_active_episode_visits_the_first_landmark(paper_config, rig):
     assert np.linalg.norm(last.means[0] - last.true_landmarks_robot[0]) < 0.05
     assert all(r.info["det_errors"] == 0 for r in records)
     assert sum(r.info["det_markers"] for r in records) > 0
+    assert len({tuple(r.info) for r in records}) == 1  # the same columns every step (one CSV table)
 
 
 def test_a_detector_exception_does_not_end_the_run(monkeypatch, rig):
@@ -294,6 +306,7 @@ def test_bad_parameters_are_config_errors(rig):
         (dict(pan_rate_deg_s=0.0), "pan_rate_deg_s"),
         (dict(physics_hz=5), "physics_hz"),
         (dict(distractors=1.5), "distractors"),
+        (dict(odometry="gps"), "odometry"),
     ]
     for params, key in cases:
         with pytest.raises(ConfigError, match=key):

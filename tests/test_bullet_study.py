@@ -17,10 +17,14 @@ ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "studies" / "paper-bullet.toml"
 
 
-def test_the_bullet_study_config_loads_with_its_world():
-    config = load_config(CONFIG)
-    assert config.study.world == "bullet" and config.worlds["bullet"]["resolution"] == [640, 480]
-    np.testing.assert_allclose(config.build_rig().camera_offsets, [[0, 0.15], [0, 0], [0, -0.15]])
+def test_the_bullet_study_configs_load_with_their_world():
+    configs = sorted((ROOT / "studies").glob("paper-bullet*.toml"))
+    assert CONFIG in configs and len(configs) >= 3  # the study and its sensitivity variants
+    for path in configs:
+        config = load_config(path)  # builds the world once: every parameter is checked
+        assert config.study.world == "bullet"
+        np.testing.assert_allclose(config.build_rig().camera_offsets, [[0, 0.15], [0, 0], [0, -0.15]])
+    assert load_config(CONFIG).worlds["bullet"]["resolution"] == [640, 480]
 
 
 def test_the_bullet_study_and_its_extras_run(tmp_path):

@@ -12,7 +12,7 @@ What differs from the kinematic world, on purpose:
   per step (:meth:`BulletWorld.step_info`), so a study can count where they disagree (occlusion,
   decode failures, range, viewing angle).
 - The odometry returned by :meth:`BulletWorld.apply` comes from the wheel encoders, not from the
-  commanded control. The executed wheel speeds carry noise whose (v, ω) covariance is SPEC.md's Q.
+  commanded control (``odometry = "commanded"`` restores the kinematic world's choice). The executed wheel speeds carry noise whose (v, ω) covariance is SPEC.md's Q.
   The robot drives an arc, while the estimator's model moves forward then turns: the difference
   (at most ``v·dt·ω·dt/2``, 3 cm at 0.1 m/s and 0.6 rad/s) is left to Q, as on the real robot.
 - Bearings use each camera's *measured* pan angle, and an image taken while a camera still moves
@@ -53,11 +53,11 @@ __all__ = ["BulletWorld", "Frame", "DEFAULT_BEARING_SIGMA_DEG", "FLOORS"]
 DEFAULT_BEARING_SIGMA_DEG = 0.01
 
 FLOORS = ("plain", "mesh", "none")
+ODOMETRY = ("encoders", "commanded")
 
 # The robot as the URDF builds it (m).
 _WHEEL_RADIUS_M = 0.05
 _TRACK_M = 0.26
-_CAMERA_HEIGHT_M = 0.40  # optical centres above the ground: axle height + the pan joints' z
 _PAN_JOINTS = ("left_pan", "middle_pan", "right_pan")
 _WHEEL_JOINTS = ("left_wheel_joint", "right_wheel_joint")
 _WHEEL_TORQUE_NM = 0.5  # below what the tyres' grip takes: the wheels accelerate without slipping
@@ -121,7 +121,8 @@ class BulletWorld:
         baseline_m: distance between neighbouring cameras (left, middle, right), m.
         marker: ``"qr"`` or ``"aruco"``.
         marker_size_m: side of the code (without its quiet zone), m.
-        marker_height_m: height of the marker's centre above the ground, m.
+        marker_height_m: height of the marker's centre above the ground, m (the cameras' optical
+            centres are at 0.40 m).
         texture_px: approximate side of each marker's texture, px (whole modules are kept).
         pan_rate_deg_s: the pan joints' top speed, deg/s.
         blur_sigma_px: Gaussian blur of each image (σ, px); 0 = none.
@@ -134,7 +135,16 @@ class BulletWorld:
         bearing_sigma_deg: the bearing noise the observations declare to the estimator, deg.
         physics_hz: physics steps per second.
         encoder_ticks: wheel encoder resolution, ticks per revolution.
+        odometry: what :meth:`apply` returns for the estimator to predict with: ``"encoders"`` (the
+            wheel encoders' measurement of what was driven, as on the robot) or ``"commanded"`` (the
+            commanded control, as in the kinematic world and the paper's simulation — the motion
+            noise then goes unmeasured, which isolates what perception alone changes).
         visit_radius: a landmark is visited once the true robot is this close to it, m.
+
+    Attributes:
+        perception: the pipeline the images go through (cameras, detector, id → landmark map).
+        camera_offsets: robot-frame positions of the cameras' optical centres, (3, 2), m.
+        last_frame: the latest observation's images and results (``None`` before the first).
     """
 
     def __init__(
@@ -159,6 +169,7 @@ class BulletWorld:
         bearing_sigma_deg: float = DEFAULT_BEARING_SIGMA_DEG,
         physics_hz: int = 240,
         encoder_ticks: int = 4096,
+        odometry: str = "encoders",
         visit_radius: float = 0.3,
     ):
         if len(rig.cameras) != len(_PAN_JOINTS):
@@ -172,6 +183,8 @@ class BulletWorld:
         check_marker_ids(marker, scenario.marker_ids, key="marker")
         if floor not in FLOORS:
             raise ConfigError(f"unknown floor {floor!r}; allowed: {', '.join(FLOORS)}", key="floor")
+        if odometry not in ODOMETRY:
+            raise ConfigError(f"unknown odometry {odometry!r}; allowed: {', '.join(ODOMETRY)}", key="odometry")
         for key, value, low in (("texture_px", texture_px, 8), ("physics_hz", physics_hz, 10),
                                 ("encoder_ticks", encoder_ticks, 1), ("distractors", distractors, 0)):
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
@@ -205,6 +218,7 @@ class BulletWorld:
         self.bearing_sigma_rad = np.radians(_finite("bearing_sigma_deg", bearing_sigma_deg, 0.0))
         self.physics_hz = physics_hz
         self.encoder_ticks = encoder_ticks
+        self.odometry = odometry
         self.visit_radius = _finite("visit_radius", visit_radius, 0.0)
 
         width, height = self.resolution
@@ -236,10 +250,9 @@ class BulletWorld:
         p.setGravity(0.0, 0.0, -9.81)
         p.setTimeStep(1.0 / self.physics_hz)
         points = np.vstack([self.scenario.start[:2], self.scenario.landmarks])
-        self._area = (points.min(axis=0) - _FLOOR_MARGIN_M, points.max(axis=0) + _FLOOR_MARGIN_M)
-        ground = p.createCollisionShape(pybullet.GEOM_PLANE)
-        p.createMultiBody(0, ground, self._floor_visual(), [0.0, 0.0, 0.0])
-        p.changeDynamics(0, -1, lateralFriction=1.0)
+        self._course = (points.min(axis=0), points.max(axis=0))  # bounding box of start and landmarks, m
+        ground = p.createMultiBody(0, p.createCollisionShape(pybullet.GEOM_PLANE), self._floor_visual(), [0, 0, 0])
+        p.changeDynamics(ground, -1, lateralFriction=1.0)
 
         self._robot = self._load_robot()
         joints = {p.getJointInfo(self._robot, j)[1].decode(): j for j in range(p.getNumJoints(self._robot))}
@@ -258,7 +271,7 @@ class BulletWorld:
         if self.floor != "mesh":
             # A body without a visual shape is drawn from its collision shape: give it an invisible one.
             return p.createVisualShape(pybullet.GEOM_SPHERE, radius=1e-3, rgbaColor=[0, 0, 0, 0])
-        lo, hi = self._area
+        lo, hi = self._course[0] - _FLOOR_MARGIN_M, self._course[1] + _FLOOR_MARGIN_M
         xs = np.arange(lo[0], hi[0] + _FLOOR_CELL_M, _FLOOR_CELL_M)
         ys = np.arange(lo[1], hi[1] + _FLOOR_CELL_M, _FLOOR_CELL_M)
         nx, ny = len(xs), len(ys)
@@ -316,13 +329,14 @@ class BulletWorld:
         p.createMultiBody(0, -1, post, [foot[0], foot[1], post_len / 2])
 
     def _place_distractors(self, rng: np.random.Generator) -> None:
-        """Plain boxes and cylinders, at least 0.6 m from every landmark and from the straight path."""
+        """Plain boxes and cylinders within 1.5 m of the course, at least 0.6 m from the straight path
+        through the landmarks (so from every landmark too): they may hide a landmark from some poses."""
         p = self._p
         for body in self._distractor_ids:
             p.removeBody(body)
         self._distractor_ids = []
         waypoints = np.vstack([self.scenario.start[:2], self.scenario.landmarks])
-        lo, hi = self._area[0] + _FLOOR_MARGIN_M - 1.5, self._area[1] - _FLOOR_MARGIN_M + 1.5
+        lo, hi = self._course[0] - 1.5, self._course[1] + 1.5
         for _ in range(self.n_distractors):
             for _attempt in range(50):
                 xy = rng.uniform(lo, hi)
@@ -416,6 +430,8 @@ class BulletWorld:
         # A held wheel still creeps by a tick now and then; reporting that as motion would make the
         # estimator add a whole step of motion noise to a robot standing still.
         counted[np.abs(counted) <= 1] = 0
+        if self.odometry == "commanded":
+            return control
         turned = counted * (2.0 * np.pi / self.encoder_ticks) * _WHEEL_RADIUS_M  # m per wheel
         return Control(float(turned.mean() / self.dt), float((turned[1] - turned[0]) / _TRACK_M / self.dt))
 
