@@ -317,3 +317,22 @@ def test_bad_parameters_are_config_errors(rig):
     two_cameras = Rig(rig.cameras[:2], {"a": (0.0, 0.0)})
     with pytest.raises(ConfigError, match="carries 3 cameras"):
         BulletWorld(TWO, two_cameras)
+
+
+def test_blur_and_noise_are_seeded_and_leave_near_markers_readable():
+    def frame(seed: int, **params):
+        world = BulletWorld(TWO, Rig.paper(), distractors=0, **params)
+        try:
+            world.reset(seed)
+            world.teleport(looking_at(TWO.landmarks[0], 1.5, 0.0, 180.0, 0.0, 0.0), np.zeros(3))
+            world.observe(np.zeros(3))
+            return world.last_frame
+        finally:
+            world.close()
+
+    clean = frame(0)
+    noisy, again, other = (frame(s, blur_sigma_px=0.8, noise_sigma=3.0) for s in (0, 0, 1))
+    assert np.array_equal(noisy.images[1], again.images[1]) and not np.array_equal(noisy.images[1], other.images[1])
+    difference = noisy.images[1].astype(float) - clean.images[1]
+    assert 2.0 < difference.std() < 10.0
+    assert noisy.result.seen[0].all()  # 1.5 m: still decoded by every camera (bench/perception.py)

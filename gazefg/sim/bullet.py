@@ -74,6 +74,9 @@ _LIGHT = dict(lightDirection=[1.0, 0.5, 2.0], lightColor=[1.0, 1.0, 1.0], lightA
 _FLOOR_CELL_M = 0.5
 _FLOOR_MARGIN_M = 6.0
 _FLOOR_RGBA = (0.55, 0.55, 0.5, 1.0)
+# A marker plate's dark frame around the quiet zone, in modules, and its grey level.
+_FRAME_MODULES = 1
+_FRAME_GREY = 51
 #: The "plain" floor's colour: what TinyRenderer draws the "mesh" floor as under _LIGHT.
 _FLOOR_RGB = np.array([147, 147, 134], dtype=np.uint8)
 
@@ -205,7 +208,7 @@ class BulletWorld:
         self.marker = marker
         self.marker_size_m = _finite("marker_size_m", marker_size_m, 0.0)
         self.marker_height_m = _finite("marker_height_m", marker_height_m, 0.0)
-        half_plate = 0.5 * self.marker_size_m * marker_pattern(marker, scenario.marker_ids[0]).plate_ratio
+        half_plate = self._plate_half_m(marker_pattern(marker, scenario.marker_ids[0]))
         if self.marker_height_m <= half_plate:
             raise ConfigError(f"must exceed half the plate's side ({half_plate:.3f} m) so the plate clears the "
                               f"ground, got {marker_height_m!r}", key="marker_height_m")
@@ -298,31 +301,40 @@ class BulletWorld:
         tree.write(path)
         return self._p.loadURDF(str(path), [0.0, 0.0, _WHEEL_RADIUS_M], flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
 
+    def _plate_half_m(self, pattern) -> float:
+        """Half the side of a marker's plate: the code, its quiet zone and a one-module dark frame, m."""
+        return 0.5 * self.marker_size_m / pattern.code_modules * (pattern.modules.shape[0] + 2 * _FRAME_MODULES)
+
     def _add_plate(self, position: np.ndarray, yaw: float, marker_id: int) -> None:
-        """A textured marker quad facing ``yaw`` on a dark backing plate and a post (visual only)."""
+        """A marker plate facing ``yaw`` on a post (visual only).
+
+        The front is one textured quad — the code, its quiet zone and a dark frame, all in the texture
+        — and the back another quad facing the other way. TinyRenderer culls faces turned away, so a
+        plate costs one quad's pixels (a box behind the marker would be drawn, then hidden, too).
+        """
         p = self._p
         pattern = marker_pattern(self.marker, marker_id)
-        px = max(1, round(self.texture_px / pattern.modules.shape[0]))
+        n = pattern.modules.shape[0] + 2 * _FRAME_MODULES
+        px = max(1, round(self.texture_px / n))
+        framed = np.pad(pattern.image(px), _FRAME_MODULES * px, constant_values=_FRAME_GREY)
         texture = Path(self._files.name) / f"marker_{marker_id}.png"
-        cv2.imwrite(str(texture), cv2.cvtColor(pattern.image(px), cv2.COLOR_GRAY2BGR))
-        h = 0.5 * self.marker_size_m * pattern.plate_ratio
+        cv2.imwrite(str(texture), cv2.cvtColor(framed, cv2.COLOR_GRAY2BGR))
+        h = self._plate_half_m(pattern)
         z = self.marker_height_m
         quat = pybullet.getQuaternionFromEuler([0.0, 0.0, yaw])
         back = -np.array([np.cos(yaw), np.sin(yaw)])  # behind the face
-        # Seen from its front (+x), the quad's triangles run counter-clockwise (else culled); uv
-        # (0, 1) is the PNG's top-left, so the code is upright and not mirrored (notes).
-        face = p.createVisualShape(
-            pybullet.GEOM_MESH, vertices=[[0, -h, h], [0, h, h], [0, h, -h], [0, -h, -h]],
-            indices=[0, 3, 2, 0, 2, 1], uvs=[[0, 1], [1, 1], [1, 0], [0, 0]], normals=[[1, 0, 0]] * 4,
-        )
+        corners = [[0, -h, h], [0, h, h], [0, h, -h], [0, -h, -h]]
+        # Seen from its front (+x), the triangles run counter-clockwise (else culled); uv (0, 1) is the
+        # PNG's top-left, so the code is upright and not mirrored (notes).
+        face = p.createVisualShape(pybullet.GEOM_MESH, vertices=corners, indices=[0, 3, 2, 0, 2, 1],
+                                   uvs=[[0, 1], [1, 1], [1, 0], [0, 0]], normals=[[1, 0, 0]] * 4)
         body = p.createMultiBody(0, -1, face, [position[0], position[1], z], quat)
         p.changeVisualShape(body, -1, textureUniqueId=p.loadTexture(str(texture)))
-        margin, thick = 0.02, 0.01
-        plate = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=[thick / 2, h + margin, h + margin],
-                                    rgbaColor=[0.2, 0.2, 0.22, 1.0])
-        centre = position + back * (thick / 2 + 1e-3)
-        p.createMultiBody(0, -1, plate, [centre[0], centre[1], z], quat)
-        post_len = z - h - margin
+        rear = p.createVisualShape(pybullet.GEOM_MESH, vertices=corners, indices=[0, 2, 3, 0, 1, 2],
+                                   normals=[[-1, 0, 0]] * 4, rgbaColor=[0.2, 0.2, 0.22, 1.0])
+        behind = position + back * 0.01
+        p.createMultiBody(0, -1, rear, [behind[0], behind[1], z], quat)
+        post_len = z - h
         post = p.createVisualShape(pybullet.GEOM_CYLINDER, radius=0.015, length=post_len,
                                    rgbaColor=[0.3, 0.3, 0.3, 1.0])
         foot = position + back * 0.03
