@@ -22,6 +22,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/decision.py --json out/bench/decision.json
+	$(PY) bench/estimators.py --json out/bench/estimators.json
 	$(PY) bench/bullet.py --json out/bench/bullet.json
 	$(PY) bench/perception.py --json out/bench/perception.json
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import tomllib
+import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -202,7 +203,9 @@ class StudyConfig:
 def _type_name(hint) -> str:
     origin = typing.get_origin(hint)
     if origin is None:
-        return getattr(hint, "__name__", str(hint))
+        return "nothing" if hint is type(None) else getattr(hint, "__name__", str(hint))
+    if origin is typing.Union or origin is types.UnionType:
+        return " or ".join(_type_name(a) for a in typing.get_args(hint))
     args = ", ".join(_type_name(a) for a in typing.get_args(hint))
     return f"{origin.__name__}[{args}]"
 
@@ -213,7 +216,7 @@ def _coerce(value: Any, hint: Any, key: str, file: str | None) -> Any:
     bad = ConfigError(f"must be {_type_name(hint)}, got {value!r}", file=file, key=key)
     if hint is inspect.Parameter.empty or hint is Any:
         return value
-    if origin is typing.Union or str(origin) == "types.UnionType":
+    if origin is typing.Union or origin is types.UnionType:
         for option in args:
             try:
                 return _coerce(value, option, key, file)
