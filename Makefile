@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 EXTRAS ?= test
 
-.PHONY: demo test bench study study-bullet clean
+.PHONY: demo test bench study study-bullet study-bullet-sensitivity clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,12 @@ bench: $(STAMP)
 study-bullet: $(STAMP)
 	$(VENV)/bin/gazefg study studies/paper-bullet.toml --out out/paper-bullet --overwrite
 	$(PY) studies/paper_bullet.py out/paper-bullet
+
+# What separates the bullet study from the kinematic one: the detector's range (0.20 m codes) and
+# the odometry (the commanded control, as in the kinematic world); prior-off only, ~10 min each.
+study-bullet-sensitivity: $(STAMP)
+	$(VENV)/bin/gazefg study studies/paper-bullet-small-markers.toml --out out/paper-bullet-small-markers --overwrite
+	$(VENV)/bin/gazefg study studies/paper-bullet-commanded-odometry.toml --out out/paper-bullet-commanded-odometry --overwrite
 
 clean:
 	rm -rf $(VENV) out build *.egg-info
