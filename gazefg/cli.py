@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "log": "gazefg.commands.log",
     "calibrate-pan": "gazefg.commands.calibrate_pan",
     "calibrate-camera": "gazefg.commands.calibrate_camera",
+    "detect": "gazefg.perception.cli",
 }
 
 
