@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-import tomllib
 import types
 import typing
 from dataclasses import dataclass, field
@@ -20,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError
+from .files import read_toml
 from .registry import Registry, did_you_mean
 from .rig import PAPER_MODES_DEG, Camera, Rig
 from .scenario import Scenario, load_scenario
@@ -392,15 +392,4 @@ def single_run(config: StudyConfig, scenario: str, policy: str | None = None, es
 
 def load_config(path: str | Path) -> StudyConfig:
     """Read, validate and resolve a study config file (``studies/paper.toml``)."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ConfigError("config file not found", file=str(path)) from None
-    except OSError as exc:
-        raise ConfigError(f"cannot read: {exc.strerror}", file=str(path)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML: {exc}", file=str(path)) from None
-    return config_from_dict(data, str(path))
+    return config_from_dict(read_toml(path, "config file"), str(path))

@@ -5,10 +5,26 @@ from __future__ import annotations
 import csv
 import io
 import os
+import tomllib
 from pathlib import Path
 from typing import Any
 
-__all__ = ["write_atomic", "csv_text", "read_csv"]
+from .errors import ConfigError
+
+__all__ = ["write_atomic", "csv_text", "read_csv", "read_toml"]
+
+
+def read_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:
+    """Parse a TOML file; a missing, unreadable or malformed file is a :class:`ConfigError` naming it."""
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{what} not found", file=str(path)) from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read the {what}: {exc.strerror}", file=str(path)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", file=str(path)) from None
 
 
 def write_atomic(path: Path, text: str) -> None:

@@ -13,13 +13,13 @@ A scenario file is TOML (see README, "Scenario files")::
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .errors import ConfigError
+from .files import read_toml
 from .models import to_robot_frame
 from .registry import did_you_mean
 
@@ -71,14 +71,7 @@ class Scenario:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; every problem is a :class:`ConfigError` naming file and key."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError("scenario file not found", file=str(path)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML: {exc}", file=str(path)) from None
-    return scenario_from_dict(data, file=str(path))
+    return scenario_from_dict(read_toml(path, "scenario file"), file=str(path))
 
 
 def _vector(value, n: int, file: str | None, key: str) -> np.ndarray:

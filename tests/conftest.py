@@ -27,3 +27,14 @@ def paper_config():
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+def central_difference(f, x, eps=1e-6) -> np.ndarray:
+    """Jacobian of ``f`` at ``x`` by central differences (columns: the entries of ``x``)."""
+    x = np.asarray(x, dtype=float)
+    cols = []
+    for i in range(len(x)):
+        dx = np.zeros_like(x)
+        dx[i] = eps
+        cols.append((np.asarray(f(x + dx)) - np.asarray(f(x - dx))) / (2 * eps))
+    return np.stack(cols, axis=-1)

@@ -5,15 +5,7 @@ import pytest
 
 from gazefg import models
 
-
-def central_difference(f, x, eps=1e-6):
-    x = np.asarray(x, dtype=float)
-    cols = []
-    for i in range(len(x)):
-        dx = np.zeros_like(x)
-        dx[i] = eps
-        cols.append((np.asarray(f(x + dx)) - np.asarray(f(x - dx))) / (2 * eps))
-    return np.stack(cols, axis=-1)
+from conftest import central_difference
 
 
 @pytest.mark.parametrize("v,omega,dt", [(0.1, 0.0, 1.0), (0.1, 0.3, 1.0), (-0.2, -0.7, 0.5), (0.0, 1.2, 2.0)])

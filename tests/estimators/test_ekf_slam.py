@@ -12,26 +12,16 @@ from gazefg.estimators.joint import robot_frame_jacobian, robot_frame_joint
 from gazefg.models import bearing, pose_step, to_robot_frame, wrap_angle
 from gazefg.types import Control, Observation
 
+from conftest import central_difference
+
 W = np.diag([0.01, 0.02])
-
-
-def _numeric_jacobian(f, x, h=1e-6):
-    x = np.asarray(x, dtype=float)
-    cols = []
-    for i in range(len(x)):
-        dx = np.zeros_like(x)
-        dx[i] = h
-        cols.append((np.asarray(f(x + dx)) - np.asarray(f(x - dx))) / (2 * h))
-    return np.stack(cols, axis=-1)
-
-
 STATE = np.array([0.4, -0.3, 0.7, 2.0, 1.0, -1.0, 0.5, 0.3, -2.0])
 
 
 def test_robot_frame_matches_to_robot_frame_and_finite_differences():
     r, jac = robot_frame_jacobian(STATE)
     np.testing.assert_allclose(r, to_robot_frame(STATE[3:].reshape(3, 2), STATE[:3]), atol=1e-14)
-    numeric = _numeric_jacobian(lambda s: to_robot_frame(s[3:].reshape(3, 2), s[:3]).reshape(-1), STATE)
+    numeric = central_difference(lambda s: to_robot_frame(s[3:].reshape(3, 2), s[:3]).reshape(-1), STATE)
     np.testing.assert_allclose(jac, numeric, atol=1e-8)
     r1, jac1 = robot_frame_jacobian(STATE, [2])
     np.testing.assert_allclose(r1, r[2:3])
@@ -54,9 +44,9 @@ def test_motion_jacobians_match_finite_differences_of_pose_step():
     kf.predict_control(v, omega, dt, np.diag([0.01, 0.02]))
     np.testing.assert_allclose(kf.x[:3], pose_step(STATE[:3], v, omega, dt))
     np.testing.assert_allclose(kf.x[3:], STATE[3:])  # landmarks do not move
-    f_pose = _numeric_jacobian(lambda p: pose_step(p, v, omega, dt), STATE[:3])
+    f_pose = central_difference(lambda p: pose_step(p, v, omega, dt), STATE[:3])
     np.testing.assert_allclose(kf.F[:3, :3], f_pose, atol=1e-8)
-    g = _numeric_jacobian(lambda u: pose_step(STATE[:3], u[0], u[1], dt), [v, omega])
+    g = central_difference(lambda u: pose_step(STATE[:3], u[0], u[1], dt), [v, omega])
     np.testing.assert_allclose(kf.Q[:3, :3], g @ np.diag([0.01, 0.02]) @ g.T, atol=1e-10)
 
 
