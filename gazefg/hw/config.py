@@ -8,7 +8,6 @@ for a full example; ``gazefg robot --example`` prints one.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,13 +15,16 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..files import read_toml
 from ..registry import did_you_mean
 from ..rig import PAPER_MODES_DEG, Camera, Rig
 from ..scenario import Scenario, load_scenario
 
 __all__ = ["CameraConfig", "RobotConfig", "load_robot_config", "robot_config_from_dict", "EXAMPLE"]
 
-_CAMERA_BACKENDS = ("genicam", "opencv", "replay")
+#: "emulated": frames from an in-process emulator that the caller opens and passes to
+#: :func:`gazefg.hw.run.run_robot` (tests, benchmarks); the command line cannot open it.
+_CAMERA_BACKENDS = ("genicam", "opencv", "replay", "emulated")
 
 
 class _Table:
@@ -141,13 +143,7 @@ class RobotConfig:
 def load_robot_config(path: str | Path) -> RobotConfig:
     """Read and validate a robot config file (nothing is opened or moved)."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError("robot config not found", file=str(path)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML: {exc}", file=str(path)) from None
-    return robot_config_from_dict(data, file=str(path), base_dir=path.parent)
+    return robot_config_from_dict(read_toml(path, "robot config"), file=str(path), base_dir=path.parent)
 
 
 def _path(value: str, base_dir: Path) -> Path:
@@ -169,6 +165,31 @@ def _mission(scenario: Scenario, ids: list | None, top: _Table) -> Scenario:
     order = [known[m] for m in ids]
     return Scenario(scenario.name, scenario.start, scenario.landmarks[order], scenario.prior_means[order],
                     scenario.prior_covs[order], tuple(ids))
+
+
+def _perception(t: _Table, scenario: Scenario) -> dict:
+    """The ``[perception]`` table: the detector and its marker options, validated."""
+    from ..perception.markers import MARKER_KINDS, check_marker_ids
+
+    detector = t.get("detector", str, "markers", lambda v: v in ("markers", "none"),
+                     "'markers' (gazefg.perception) or 'none' (a dry run on the priors)")
+    marker = t.get("marker", str, "qr", lambda v: v in MARKER_KINDS, " or ".join(map(repr, MARKER_KINDS)))
+    try:
+        check_marker_ids(marker, scenario.marker_ids)
+    except ConfigError as exc:
+        raise t.error("marker", exc.message) from None
+    size = t.number("marker_size_m", None, positive=True)
+    width = t.get("detect_width_px", int, None, lambda v: v >= 64, "an integer >= 64, px")
+    tilt = t.number("max_tilt_deg", 45.0, positive=True)
+    if tilt > 180.0:
+        raise t.error("max_tilt_deg", f"must be at most 180 (any orientation), got {tilt:g}")
+    options = {
+        "detector": detector, "marker": marker, "marker_size_m": size, "detect_width_px": width,
+        "refine": t.get("refine", bool, True), "max_tilt_deg": tilt,
+        "bearing_sigma_rad": float(np.deg2rad(t.number("bearing_sigma_deg", 0.1, positive=True))),
+    }
+    t.rest()
+    return options
 
 
 def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path | str = ".") -> RobotConfig:
@@ -206,6 +227,11 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
             intr = {n: it.number(n, positive=True) for n in ("fx", "fy", "cx", "cy")}
             intr["dist"] = [float(v) for v in it.get("dist", list, [], lambda v: all(
                 isinstance(x, (int, float)) and not isinstance(x, bool) for x in v), "a list of numbers")]
+            size = [it.get(n, int, None, lambda v: v > 0, "an integer > 0, px") for n in ("width", "height")]
+            if (size[0] is None) != (size[1] is None):
+                raise it.error("width" if size[0] is None else "height", "is missing (give both width and height)")
+            if size[0] is not None:
+                intr["width"], intr["height"] = size
             it.rest()
         mount = t.get("mount_m", list, [0.0, 0.0], lambda v: len(v) == 2 and all(
             isinstance(x, (int, float)) for x in v), "a list [x, y] of numbers, m")
@@ -249,7 +275,7 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
             value = cams.get(name, kinds, None)
             if value is not None:
                 camera_options[name] = value
-    else:
+    elif backend == "replay":
         camera_options["log"] = str(_path(cams.get("log", str, what="the MCAP log to replay"), base_dir))
     cams.rest()
 
@@ -299,8 +325,7 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
     stereo_var = noise.get("stereo_var", list, [0.01, 0.02], lambda v: len(v) == 2, "[σx², σy²], m²")
     bearing_var = noise.number("bearing_var", 0.05, positive=True)
     noise.rest()
-    perception_table = top.table("perception", required=False)
-    perception = dict(perception_table.data) if perception_table else {}
+    perception = _perception(top.table("perception", required=False) or _Table({}, file, "perception"), scenario)
     log_table = top.table("log", required=False)
     log = dict(log_table.data) if log_table else {}
     lt = _Table(log, file, "log")
@@ -332,6 +357,13 @@ name = "active"                 # or "fixed", "random"
 [navigator]
 speed = 0.1                     # m/s
 
+[perception]
+detector = "markers"            # or "none": a dry run on the priors
+marker = "qr"                   # or "aruco" (DICT_4X4_50, ids 0-49)
+marker_size_m = 0.30            # side of the printed code without its quiet zone (a range check in the log)
+detect_width_px = 1024          # detect on frames downscaled to this width (2048 px cameras: 3× faster)
+bearing_sigma_deg = 0.1         # one camera's bearing noise: pan resolution, calibration, detection
+
 [cameras]
 backend = "genicam"             # "genicam" (harvesters), "opencv" (VideoCapture) or "replay"
 cti = "/opt/spinnaker/lib/spinnaker-gentl/Spinnaker_GenTL.cti"
@@ -346,20 +378,21 @@ pan_offset_deg = 0.0            # written by `gazefg calibrate-pan`
 mount_m = [0.0, 0.075]
 fov_deg = 50.0
 range_m = 4.0
-intrinsics = { fx = 1400.0, fy = 1400.0, cx = 1024.0, cy = 1024.0, dist = [] }  # `gazefg calibrate-camera`
+# written by `gazefg calibrate-camera` (frame size included: a frame of another size is refused)
+intrinsics = { fx = 2196.0, fy = 2196.0, cx = 1023.5, cy = 1023.5, dist = [], width = 2048, height = 2048 }
 
 [[camera]]
 name = "middle"
 device = "18475092"
 servo_id = 2
-intrinsics = { fx = 1400.0, fy = 1400.0, cx = 1024.0, cy = 1024.0, dist = [] }
+intrinsics = { fx = 2196.0, fy = 2196.0, cx = 1023.5, cy = 1023.5, dist = [], width = 2048, height = 2048 }
 
 [[camera]]
 name = "right"
 device = "18475093"
 servo_id = 3
 mount_m = [0.0, -0.075]
-intrinsics = { fx = 1400.0, fy = 1400.0, cx = 1024.0, cy = 1024.0, dist = [] }
+intrinsics = { fx = 2196.0, fy = 2196.0, cx = 1023.5, cy = 1023.5, dist = [], width = 2048, height = 2048 }
 
 [servos]
 port = "/dev/ttyUSB0"

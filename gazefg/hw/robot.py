@@ -6,7 +6,7 @@ One step (period ``dt``, started at the previous period's end):
    so they mostly swing during the rest of the previous period), wait until settled (bounded), grab
    the three frames, detect markers with each camera's measured pan angle.
 2. The loop updates the belief and decides; ``step_info()`` is read then: the step's latency
-   (grab + detect + estimate + decide) and whether it missed the deadline.
+   (settle + grab + log the images + detect + estimate + decide) and whether it missed the deadline.
 3. ``apply(control, gaze)`` — send the base command as a lease that ends at the next step's
    deadline (late next step → the base's watchdog stops it), send the next pan goals, wait out the
    period, and return the odometry measured over the period as the (v, ω) held for ``dt`` that the
@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -36,15 +37,34 @@ from ..types import Control, Observation
 from ..world import Truth
 from .devices import Base, Cameras, Frame, OdomSample, PanServos
 
-__all__ = ["RobotWorld", "Detector", "FaultReporter", "odometry_control"]
+__all__ = ["RobotWorld", "Detected", "Detector", "FaultReporter", "odometry_control"]
+
+
+@dataclass(frozen=True, eq=False)
+class Detected:
+    """What a detector made of one grab.
+
+    Attributes:
+        observations: for the estimator, robot frame.
+        markers: one JSON-ready dict per decoded marker (camera, id, landmark, pixel centre, bearing, …).
+        counts: JSON-ready notes on what else the images held, per camera name (codes located but
+            not decoded, unknown payloads, rejected markers) and ``stereo_rejected`` pairs; empty
+            when there is nothing to note.
+        errors: camera name → the message of a detector call that failed (that image gave nothing).
+    """
+
+    observations: list[Observation]
+    markers: list[dict] = field(default_factory=list)
+    counts: dict = field(default_factory=dict)
+    errors: dict[str, str] = field(default_factory=dict)
 
 
 class Detector(Protocol):
     """Turns one grab into observations (robot frame) and a record of what was detected."""
 
-    def __call__(self, frames: Sequence[Frame | None], pans_rad: np.ndarray) -> tuple[list[Observation], list[dict]]:
+    def __call__(self, frames: Sequence[Frame | None], pans_rad: np.ndarray) -> Detected:
         """``frames`` in rig order (``None`` where a camera gave nothing), ``pans_rad`` (C,) the measured
-        pan angles, rad. Returns the observations and one JSON-ready dict per detected marker."""
+        pan angles, rad."""
 
 
 #: ``report(device, message, fatal)``: where reported conditions go (the run log, the terminal).
@@ -121,17 +141,23 @@ class RobotWorld:
         frames = self.cameras.grab(self.camera_timeout_s)
         t_grab = time.monotonic() - tic
         self._check_frames(frames)
+        tic = time.monotonic()
         if self._on_frames is not None:
             self._on_frames(frames)
+        t_log = time.monotonic() - tic
         tic = time.monotonic()
-        observations, detections = self.detector(frames, reading.positions_rad)
+        detected = self.detector(frames, reading.positions_rad)
+        t_detect = time.monotonic() - tic
+        for name, message in detected.errors.items():
+            self._fault(f"camera {name}", f"detector failed: {message}; no markers from it this step")
         self._info.update({
             "pans_deg": np.rad2deg(reading.positions_rad).round(2).tolist(), "pans_settled": bool(settled),
             "frames": {self._names[k]: None if f is None else {"frame_id": f.frame_id, "stamp_s": f.stamp_s}
                        for k, f in enumerate(frames)},
-            "detections": detections, "t_grab_ms": 1e3 * t_grab, "t_detect_ms": 1e3 * (time.monotonic() - tic),
+            "detections": detected.markers, "perception": detected.counts,
+            "t_grab_ms": 1e3 * t_grab, "t_log_ms": 1e3 * t_log, "t_detect_ms": 1e3 * t_detect,
         })
-        return observations
+        return detected.observations
 
     def apply(self, control: Control, gaze: np.ndarray) -> Control:
         period_end = self._step_start + self.dt

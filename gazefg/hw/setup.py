@@ -1,9 +1,10 @@
 """From a validated robot config to running parts: the mission (belief, policy, navigator), the
-detector, and the devices — opened in order and closed again if a later one fails."""
+detector, the devices — opened in order and closed again if a later one fails — and the world."""
 
 from __future__ import annotations
 
 import inspect
+from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass
 
@@ -13,14 +14,17 @@ from ..belief import Belief
 from ..errors import ConfigError
 from ..estimators import ESTIMATORS, make_estimator
 from ..navigation import Navigator
+from ..perception import MarkerDetector
 from ..policy import POLICIES, Policy, make_policy
 from ..registry import did_you_mean
 from ..rig import Rig
 from .config import RobotConfig
-from .devices import Base, Cameras, PanServos
-from .robot import Detector
+from .detection import CameraImaging, MarkerPerception
+from .devices import Base, Cameras, Frame, PanServos
+from .robot import Detected, Detector, FaultReporter, RobotWorld
 
-__all__ = ["Mission", "build_mission", "make_detector", "open_devices", "no_detection"]
+__all__ = ["Mission", "build_mission", "make_detector", "marker_detector", "camera_imaging", "open_devices",
+           "make_world", "check_camera_source", "no_detection"]
 
 
 @dataclass
@@ -57,49 +61,89 @@ def build_mission(config: RobotConfig) -> Mission:
     return Mission(rig, belief, policy, navigator)
 
 
-def no_detection(frames, pans_rad: np.ndarray):
+def no_detection(frames, pans_rad: np.ndarray) -> Detected:
     """The detector of a dry run (``[perception] detector = "none"``): drive on the priors alone."""
-    return [], []
+    return Detected([])
 
 
-def make_detector(config: RobotConfig, rig: Rig) -> Detector:
-    """The marker detector the config asks for."""
-    options = dict(config.perception)
-    name = options.pop("detector", "markers")
-    if name == "none":
-        if options:
-            raise ConfigError(f"detector 'none' takes no options, got {', '.join(options)}",
-                              file=config.file, key="perception")
+def marker_detector(config: RobotConfig, known_ids: Sequence[int] | None = None) -> MarkerDetector:
+    """The marker detector of ``[perception]``, accepting ``known_ids`` (default: the mission's ids)."""
+    options = config.perception
+    return MarkerDetector(options["marker"], known_ids=config.scenario.marker_ids if known_ids is None else known_ids,
+                          refine=options["refine"], max_tilt_deg=options["max_tilt_deg"])
+
+
+def camera_imaging(config: RobotConfig) -> list[CameraImaging]:
+    """Each camera's frame preparation (intrinsics, undistortion, detection scale), in rig order; a
+    camera without intrinsics is a ConfigError (they come from ``gazefg calibrate-camera``)."""
+    for k, camera in enumerate(config.cameras):
+        if camera.intrinsics is None:
+            raise ConfigError("is missing: marker detection needs each camera's calibrated intrinsics "
+                              "(gazefg calibrate-camera)", file=config.file, key=f"camera[{k + 1}].intrinsics")
+    return [CameraImaging(c.name, c.intrinsics, config.perception["detect_width_px"]) for c in config.cameras]
+
+
+def make_detector(config: RobotConfig) -> Detector:
+    """The detector ``[perception]`` asks for: the marker pipeline, or none (a dry run)."""
+    options = config.perception
+    if options["detector"] == "none":
         return no_detection
-    raise ConfigError(f"detector {name!r} needs the perception pipeline (gazefg.perception), which this build "
-                      "does not have yet; use detector = \"none\" for a dry run", file=config.file,
-                      key="perception.detector")
+    return MarkerPerception(camera_imaging(config), [c.mount_m for c in config.cameras], marker_detector(config),
+                            config.scenario.marker_ids, options["bearing_sigma_rad"], options["marker_size_m"])
 
 
-def open_devices(config: RobotConfig, stack: ExitStack) -> tuple[Cameras, PanServos, Base]:
+def check_camera_source(config: RobotConfig, cameras: Cameras | None) -> None:
+    """Cameras are passed in exactly when the config's camera backend is ``emulated``."""
+    if (config.camera_backend == "emulated") == (cameras is not None):
+        return
+    message = ("'emulated' needs the cameras passed in by the program that runs the device emulators "
+               "(gazefg.hw.run.run_robot(..., cameras=...)); the command line opens genicam, opencv or replay "
+               "cameras") if cameras is None else "must be 'emulated' when the cameras are passed in"
+    raise ConfigError(message, file=config.file, key="cameras.backend")
+
+
+def open_devices(config: RobotConfig, stack: ExitStack, cameras: Cameras | None = None) -> tuple[Cameras, PanServos, Base]:
     """Open pans, cameras and base (in that order), each registered on ``stack`` so that a failure of
-    a later one closes the earlier ones. The caller pops the stack once a RobotWorld owns them."""
+    a later one closes the earlier ones. The caller pops the stack once a RobotWorld owns them.
+
+    ``cameras`` are already open cameras for the ``emulated`` backend (and only for it).
+    """
     from .cameras import GenicamCameras, OpenCVCameras, ReplayCameras, default_cti
     from .dynamixel import DynamixelPans
     from .rosbridge import RosbridgeBase
 
+    check_camera_source(config, cameras)
+    emulated = cameras is not None
+    if emulated:
+        stack.callback(cameras.close)  # handed over: closed with the rest if the pans or the base fail to open
     cams = config.cameras
     servo = dict(config.servos)
     servo.pop("backend")
     pans = DynamixelPans(ids=[c.servo_id for c in cams], offsets_rad=[c.pan_offset_rad for c in cams], **servo)
     stack.callback(pans.close)
-    names = [c.name for c in cams]
-    options = dict(config.camera_options)
-    if config.camera_backend == "genicam":
-        cti = options.pop("cti", None) or default_cti()
-        cameras: Cameras = GenicamCameras(cti, [c.device for c in cams], names, **options)
-    elif config.camera_backend == "opencv":
-        cameras = OpenCVCameras([c.device for c in cams], names, **options)
-    else:
-        cameras = ReplayCameras(options["log"], names)
-    stack.callback(cameras.close)
+    if not emulated:
+        names, options = [c.name for c in cams], dict(config.camera_options)
+        if config.camera_backend == "genicam":
+            cti = options.pop("cti", None) or default_cti()
+            cameras = GenicamCameras(cti, [c.device for c in cams], names, **options)
+        elif config.camera_backend == "opencv":
+            cameras = OpenCVCameras([c.device for c in cams], names, **options)
+        else:
+            cameras = ReplayCameras(options["log"], names)
+        stack.callback(cameras.close)
     base_options = dict(config.base)
     base_options.pop("backend")
     base = RosbridgeBase(**base_options)
     stack.callback(base.close)
     return cameras, pans, base
+
+
+def make_world(config: RobotConfig, devices: tuple[Cameras, PanServos, Base], rig: Rig, detector: Detector,
+               report: FaultReporter | None = None,
+               on_frames: Callable[[list[Frame | None]], None] | None = None) -> RobotWorld:
+    """The RobotWorld of these devices with the config's period, deadline and fault limits."""
+    cameras, pans, base = devices
+    return RobotWorld(cameras, pans, base, rig, detector, dt=config.dt, deadline_s=config.deadline_s,
+                      camera_timeout_s=config.camera_timeout_s, max_camera_failures=config.max_camera_failures,
+                      odom_timeout_s=config.odom_timeout_s, reconnect_timeout_s=config.reconnect_timeout_s,
+                      report=report, on_frames=on_frames)

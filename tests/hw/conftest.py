@@ -55,24 +55,27 @@ def image_sequences(folder: Path, counts=(40, 40, 40), size=(64, 48)) -> list[st
 
 
 def write_config(folder: Path, bus: DynamixelEmulator, fake: FakeRosbridge, cameras: str | None = None,
-                 extra: str = "", servos_extra: str = "", devices: list[str] | None = None, dt: float = 0.25) -> Path:
-    """A robot config for the emulators: OpenCV image-sequence cameras unless ``cameras`` says otherwise."""
-    (folder / "course.toml").write_text(SCENARIO)
+                 extra: str = "", servos_extra: str = "", devices: list[str] | None = None, dt: float = 0.25,
+                 scenario: str = SCENARIO, perception: str = 'detector = "none"',
+                 camera_extra: tuple[str, str, str] = ("", "", ""), navigator: str = "speed = 0.2") -> Path:
+    """A robot config for the emulators: OpenCV image-sequence cameras unless ``cameras`` says otherwise;
+    ``camera_extra`` adds lines to each ``[[camera]]`` table."""
+    (folder / "course.toml").write_text(scenario)
     devices = devices or image_sequences(folder)
     cams = cameras or 'backend = "opencv"\ntimeout_s = 0.5\nmax_consecutive_failures = 3'
     camera_tables = "\n".join(
-        f'[[camera]]\nname = "{name}"\ndevice = "{device}"\nservo_id = {k + 1}\n'
-        for k, (name, device) in enumerate(zip(("left", "middle", "right"), devices)))
+        f'[[camera]]\nname = "{name}"\ndevice = "{device}"\nservo_id = {k + 1}\n{more}\n'
+        for k, (name, device, more) in enumerate(zip(("left", "middle", "right"), devices, camera_extra)))
     text = textwrap.dedent(f"""\
         scenario = "course.toml"
         steps = 12
         dt = {dt}
         {extra}
         [navigator]
-        speed = 0.2
+        {navigator}
 
         [perception]
-        detector = "none"
+        {perception}
 
         [cameras]
         {cams}

@@ -160,6 +160,8 @@ def test_gaze_outside_the_servo_range_is_clamped_and_reported(tmp_path, servo_bu
     (lambda t: t.replace("servo_id = 3", "servo_id = 2"), r"duplicated servo id 2 \(camera\[2\] and camera\[3\]\)"),
     (lambda t: t.replace('steps = 12', 'steps = 12\nmission = [2, 1, 9]'), r"mission\[3\]: unknown landmark id 9"),
     (lambda t: t.replace("[base]", "[base]\nreconect_timeout_s = 3"), r"did you mean 'reconnect_timeout_s'"),
+    (lambda t: t.replace('backend = "opencv"', 'backend = "emulated"'),
+     r"cameras.backend: 'emulated' needs the cameras passed in by the program that runs the device emulators"),
 ])
 def test_a_bad_config_is_rejected_before_anything_moves(tmp_path, servo_bus, rosbridge, capsys, change, message):
     config = write_config(tmp_path, servo_bus, rosbridge)
