@@ -1,0 +1,105 @@
+"""The whole stack closed loop against the emulators: pybullet renders the three cameras from the true
+state the emulators hold → marker detection → EKF → active gaze decision → servo goals over the pty →
+base commands over the websocket → the emulated base moves and the pans turn → the next frames.
+
+A short mission on the paper's "prior off" course (dt = 0.25 s of wall time, 320×240 frames): the
+first landmark is reached, and the MCAP log says how.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gazefg.cli import main
+from gazefg.hw.config import load_robot_config
+from gazefg.hw.emulators.cameras import BulletCameras, bullet_intrinsics
+from gazefg.hw.mcaplog import read_log
+from gazefg.hw.run import run_robot
+from gazefg.models import to_robot_frame
+from gazefg.rig import PAPER_MODES_DEG
+
+from .conftest import write_config
+
+pytestmark = pytest.mark.timeout(120)
+
+PRIOR_OFF = (Path(__file__).parents[2] / "studies/scenarios/prior-off.toml").read_text()
+WIDTH, HEIGHT = 320, 240
+MOUNTS = ([0.0, 0.15], [0.0, 0.0], [0.0, -0.15])  # the pybullet robot's cameras (0.15 m baseline)
+TRUE_OFFSETS_DEG = (1.5, -1.0, 2.0)  # the servos' shaft angle at zero gaze, as calibrate-pan would find
+STEPS = 44
+
+
+def _camera_tables(offsets_deg=TRUE_OFFSETS_DEG) -> tuple[str, ...]:
+    intr = bullet_intrinsics(WIDTH, HEIGHT)
+    table = ", ".join(f"{k} = {v}" for k, v in intr.items())
+    # range_m: how far the policy expects a 0.30 m QR code to decode in 320×240 frames
+    return tuple(f"mount_m = {m}\npan_offset_deg = {o}\nrange_m = 2.0\nintrinsics = {{ {table} }}"
+                 for m, o in zip(MOUNTS, offsets_deg))
+
+
+def _closed_loop_config(tmp_path, bus, fake, perception: str = ""):
+    return write_config(tmp_path, bus, fake, cameras='backend = "emulated"\ntimeout_s = 0.5', devices=["0", "1", "2"],
+                        scenario=PRIOR_OFF, navigator="speed = 0.3", camera_extra=_camera_tables(),
+                        perception='marker = "qr"\nmarker_size_m = 0.30\nbearing_sigma_deg = 0.1\n' + perception)
+
+
+def test_a_short_mission_reaches_the_first_landmark_closed_loop(tmp_path, servo_bus, rosbridge, capsys):
+    config = load_robot_config(_closed_loop_config(tmp_path, servo_bus, rosbridge))
+    landmark = config.scenario.landmarks[0]
+    cameras = BulletCameras(config.scenario, servo_bus, rosbridge, true_offsets_rad=np.radians(TRUE_OFFSETS_DEG),
+                            resolution=[WIDTH, HEIGHT], distractors=2)
+    log_path = tmp_path / "run.mcap"
+    status, code = run_robot(config, log_path, steps=STEPS, cameras=cameras, quiet=True)
+    assert (status, code) == (f"step limit ({STEPS}) reached", 0)
+    log = read_log(log_path)
+    assert log.finalized and log.status == status
+    assert [s["t"] for s in log.steps] == list(range(STEPS))
+    assert len(cameras.poses) == STEPS and log.counts["/camera/middle/image"] == STEPS
+
+    # The first landmark was reached: the navigator switched to the second, and the true robot (the
+    # fake base's pose, which the frames were rendered from) passed within 0.3 m of it.
+    reached = next(s["t"] for s in log.steps if s["current"] >= 1)
+    true_xy = np.array(cameras.poses)[:, :2]
+    assert np.min(np.hypot(*(true_xy[:reached + 2] - landmark).T)) < 0.3
+
+    # It was reached by seeing it: landmark 1 decoded in many steps before, with bearings that match
+    # the true geometry (the measured pans carry the calibrated offsets; a 1–2° error would show).
+    seen_before = [s for s in log.steps[:reached + 1] if 0 in s["seen"]]
+    assert len(seen_before) >= 5
+    errors_deg = []
+    for s in log.steps:
+        pose = cameras.poses[s["t"]]
+        truth = to_robot_frame(landmark[None], pose)[0]
+        for d in s["detections"]:
+            assert d["marker_id"] in config.scenario.marker_ids and d["camera"] in ("left", "middle", "right")
+            if d["marker_id"] == config.scenario.marker_ids[0]:
+                mount = MOUNTS[("left", "middle", "right").index(d["camera"])]
+                expected = np.degrees(np.arctan2(truth[1] - mount[1], truth[0] - mount[0]))
+                errors_deg.append(d["bearing_deg"] - expected)
+                assert d["range_from_size_m"] == pytest.approx(np.hypot(*(truth - mount)), rel=0.25)
+    assert len(errors_deg) >= 10 and np.max(np.abs(errors_deg)) < 0.3, errors_deg
+
+    # The estimate the robot drove by was corrected by those observations: at the switch the belief
+    # of landmark 1 (robot frame) is closer to the truth than the prior's 0.2 m error.
+    at_switch = log.steps[reached]
+    truth = to_robot_frame(landmark[None], cameras.poses[reached])[0]
+    assert np.hypot(*(np.array(at_switch["means"][0]) - truth)) < 0.05
+
+    # Every step's mode was a rig mode and the pans really went there (over the pty); the base was
+    # driven (the websocket) and got zero velocity at the end.
+    for s in log.steps:
+        assert s["observed_mode"] in PAPER_MODES_DEG and s["mode"] in PAPER_MODES_DEG
+        if s["pans_settled"]:
+            np.testing.assert_allclose(s["pans_deg"], PAPER_MODES_DEG[s["observed_mode"]], atol=1.5)
+    np.testing.assert_allclose(np.degrees(cameras.gazes_rad[-1]), log.steps[-1]["pans_deg"], atol=0.2)
+    moving = [c for c in rosbridge.commands if c.v > 0]
+    assert len(moving) >= STEPS // 2 and max(c.v for c in moving) == pytest.approx(0.3)
+    assert rosbridge.commands[-1].v == 0.0 and rosbridge.commands[-1].omega == 0.0
+
+    assert main(["log", "summary", str(log_path)]) == 0
+    summary = capsys.readouterr().out
+    assert f"{STEPS} steps, ended: step limit ({STEPS}) reached" in summary
+    assert "landmarks observed (steps; first at t): 1: " in summary and "detections: 0;" not in summary
