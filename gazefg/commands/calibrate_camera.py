@@ -43,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
     intrinsics, rms = calibrate_intrinsics(images, board, args.square_m)
     dist = ", ".join(f"{v:.6g}" for v in intrinsics["dist"])
     value = (f"{{ fx = {intrinsics['fx']:.3f}, fy = {intrinsics['fy']:.3f}, cx = {intrinsics['cx']:.3f}, "
-             f"cy = {intrinsics['cy']:.3f}, dist = [{dist}] }}")
+             f"cy = {intrinsics['cy']:.3f}, dist = [{dist}], width = {intrinsics['width']}, "
+             f"height = {intrinsics['height']} }}")
     print(f"{args.camera}: intrinsics = {value}\nRMS reprojection error {rms:.3f} px over {len(images)} images")
     if args.write:
         set_camera_key(args.config, names.index(args.camera), "intrinsics", value)

@@ -1,8 +1,9 @@
 """The two calibrations a robot needs before a first run, and writing them into the robot config.
 
 - Pan zero offsets: with a marker placed at a known point ahead of the robot, each pan is turned until
-  the marker sits on its camera's optical axis (the column ``cx``); the shaft angle then, minus the
-  direction from the pan axis to the marker, is the servo's offset.
+  the marker (found and decoded by the robot's detector) sits on its camera's optical axis (its
+  direction from the calibrated intrinsics is zero); the shaft angle then, minus the direction from
+  the pan axis to the marker, is the servo's offset.
 - Intrinsics: ``cv2.calibrateCamera`` on chessboard views.
 """
 
@@ -10,64 +11,100 @@ from __future__ import annotations
 
 import math
 import re
+import time
 from collections.abc import Callable, Sequence
+from contextlib import ExitStack
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from ..errors import ConfigError, DeviceError
-from .devices import Cameras, PanServos
+from .config import RobotConfig
+from .devices import Cameras, PanReading, PanServos
 
-__all__ = ["calibrate_pans", "calibrate_intrinsics", "set_camera_key", "qr_centre_column"]
+__all__ = ["calibrate_pans", "calibrate_pan_offsets", "calibrate_intrinsics", "set_camera_key", "Locator"]
 
-#: image → the marker's centre column, px (or ``None`` when no marker is seen).
-Locator = Callable[[np.ndarray], "float | None"]
-
-
-def qr_centre_column(image: np.ndarray) -> float | None:
-    """Column of the centre of the (one) QR code in view; the calibration target needs no decoding."""
-    found, points = cv2.QRCodeDetector().detect(image)
-    return float(points.reshape(-1, 2)[:, 0].mean()) if found and points is not None else None
+#: (camera index, image) → direction of the calibration marker off that camera's optical axis, rad,
+#: counter-clockwise (left of the axis is positive), or ``None`` when it is not seen.
+Locator = Callable[[int, np.ndarray], "float | None"]
 
 
-def calibrate_pans(pans: PanServos, cameras: Cameras, locate: Locator, fx: Sequence[float], cx: Sequence[float],
-                   mounts_m: Sequence[Sequence[float]], marker_m: Sequence[float], tolerance_rad: float = 1e-3,
-                   max_iterations: int = 8, timeout_s: float = 1.0) -> np.ndarray:
+def _at_rest(pans: PanServos, timeout_s: float) -> PanReading:
+    """Wait until the pans are settled *and* no longer moving: the angle read must be the one the next
+    frame is taken at, not one within the settle tolerance of it."""
+    reading, _ = pans.wait_settled(timeout_s)
+    deadline = time.monotonic() + timeout_s
+    while reading.moving.any() and time.monotonic() < deadline:
+        time.sleep(0.01)
+        reading = pans.read()
+    return reading
+
+
+def calibrate_pans(pans: PanServos, cameras: Cameras, locate: Locator, mounts_m: Sequence[Sequence[float]],
+                   marker_m: Sequence[float], tolerance_rad: float = 1e-3, max_iterations: int = 8,
+                   timeout_s: float = 1.0) -> np.ndarray:
     """Zero offsets (C,), rad, of pans whose driver currently applies no offset.
 
     Args:
         pans, cameras: the devices (pans opened with zero offsets: gaze = shaft angle).
-        locate: finds the marker's centre column in an image.
-        fx, cx: focal length and principal column of each camera, px.
+        locate: finds the marker in an image (see :data:`Locator`).
         mounts_m: pan-axis position of each camera, robot frame, m.
         marker_m: where the marker stands, robot frame, m.
+        tolerance_rad: a camera is done when the marker is this close to its optical axis.
     """
     wanted = np.array([math.atan2(marker_m[1] - m[1], marker_m[0] - m[0]) for m in mounts_m])
     shaft = wanted.copy()
     done = np.zeros(len(shaft), dtype=bool)
     for _ in range(max_iterations):
         pans.command(shaft)
-        reading, _ = pans.wait_settled(timeout_s)
+        reading = _at_rest(pans, timeout_s)
         frames = cameras.grab(timeout_s)
         for k, frame in enumerate(frames):
             if done[k]:
                 continue
-            column = None if frame is None else locate(frame.image)
-            if column is None:
+            error = None if frame is None else locate(k, frame.image)
+            if error is None:
                 raise DeviceError(f"camera {getattr(cameras, 'names', range(len(frames)))[k]}: no marker seen at "
                                   f"pan {np.rad2deg(reading.positions_rad[k]):.1f}°; place it at {list(marker_m)} m")
-            error = math.atan2(cx[k] - column, fx[k])  # left of the axis (u < cx) is a positive angle
             shaft[k] = reading.positions_rad[k] + error
             done[k] = abs(error) <= tolerance_rad
         if done.all():
-            return pans.read().positions_rad - wanted
+            return _at_rest(pans, timeout_s).positions_rad - wanted
     raise DeviceError(f"pan calibration did not converge in {max_iterations} iterations (cameras "
                       f"{np.flatnonzero(~done).tolist()}); is the marker steady and in view?")
 
 
+def calibrate_pan_offsets(config: RobotConfig, marker_m: Sequence[float], marker_id: int | None = None,
+                          cameras: Cameras | None = None) -> np.ndarray:
+    """Each pan's zero offset (C,), rad, measured on the devices of ``config`` by centring a marker.
+
+    The pans are opened with zero offsets (the driver then reports shaft angles); the marker is found
+    by the robot's own detector (decoded, so nothing else in view can be taken for it) and its
+    direction comes from each camera's calibrated intrinsics.
+
+    Args:
+        marker_m: where the marker stands, robot frame, m.
+        marker_id: the calibration marker's id (default: any of the mission's, one in view).
+        cameras: open cameras for the ``emulated`` backend (see :func:`gazefg.hw.run.run_robot`).
+    """
+    from .detection import marker_direction
+    from .setup import camera_imaging, marker_detector, open_devices
+
+    imaging = camera_imaging(config)
+    detector = marker_detector(config, None if marker_id is None else [marker_id])
+    raw = replace(config, cameras=tuple(replace(c, pan_offset_rad=0.0) for c in config.cameras))
+    with ExitStack() as stack:
+        cameras, pans, base = open_devices(raw, stack, cameras)
+        base.stop()
+        return calibrate_pans(pans, cameras, lambda k, image: marker_direction(imaging[k], detector, image),
+                              [c.mount_m for c in config.cameras], marker_m)
+
+
 def calibrate_intrinsics(images: Sequence[np.ndarray], board: tuple[int, int], square_m: float) -> tuple[dict, float]:
-    """Intrinsics from chessboard views: ``{fx, fy, cx, cy, dist}`` and the RMS reprojection error, px.
+    """Intrinsics from chessboard views: ``{fx, fy, cx, cy, dist, width, height}`` (the last two the
+    image size they hold for) and the RMS reprojection error, px.
 
     Args:
         images: grey or BGR views of the board, all of one size.
@@ -92,7 +129,8 @@ def calibrate_intrinsics(images: Sequence[np.ndarray], board: tuple[int, int], s
                           f"of {len(images)} images; at least 3 are needed")
     rms, matrix, dist, _, _ = cv2.calibrateCamera(object_points, image_points, size, None, None)
     return {"fx": float(matrix[0, 0]), "fy": float(matrix[1, 1]), "cx": float(matrix[0, 2]),
-            "cy": float(matrix[1, 2]), "dist": [float(v) for v in dist.ravel()]}, float(rms)
+            "cy": float(matrix[1, 2]), "dist": [float(v) for v in dist.ravel()],
+            "width": int(size[0]), "height": int(size[1])}, float(rms)
 
 
 def set_camera_key(path: str | Path, camera: int, key: str, value_toml: str) -> None:

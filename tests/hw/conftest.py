@@ -1,5 +1,6 @@
 """Fixtures of the hardware tests: the device emulators (started by the tests themselves, on a pty
-and an OS-chosen port) and robot configs that point at them."""
+and an OS-chosen port) and robot configs that point at them — with image-sequence cameras, or with
+the pybullet-rendered ``emulated`` cameras on the paper's "prior off" course (closed loop)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ pytest.importorskip("dynamixel_sdk")
 pytest.importorskip("roslibpy")
 
 from gazefg.hw.emulators.dynamixel import DynamixelEmulator  # noqa: E402
+from gazefg.hw.emulators.cameras import bullet_intrinsics  # noqa: E402
 from gazefg.hw.emulators.rosbridge import FakeRosbridge  # noqa: E402
 
 SCENARIO = """\
@@ -97,3 +99,23 @@ def write_config(folder: Path, bus: DynamixelEmulator, fake: FakeRosbridge, came
     path = folder / "robot.toml"
     path.write_text(text)
     return path
+
+
+PRIOR_OFF = (Path(__file__).parents[2] / "studies/scenarios/prior-off.toml").read_text()
+MOUNTS = ([0.0, 0.15], [0.0, 0.0], [0.0, -0.15])  # the pybullet robot's cameras (0.15 m baseline)
+TRUE_OFFSETS_DEG = (1.5, -1.0, 2.0)  # the servos' shaft angle at zero gaze, as calibrate-pan would find
+
+
+def _camera_tables(width: int, height: int) -> tuple[str, ...]:
+    intr = bullet_intrinsics(width, height)
+    table = ", ".join(f"{k} = {v}" for k, v in intr.items())
+    # range_m: how far the policy expects a 0.30 m QR code to decode in such small frames
+    return tuple(f"mount_m = {m}\npan_offset_deg = {o}\nrange_m = 2.0\nintrinsics = {{ {table} }}"
+                 for m, o in zip(MOUNTS, TRUE_OFFSETS_DEG))
+
+
+def closed_loop_config(tmp_path, bus, fake, width: int = 320, height: int = 240):
+    """A robot config for the emulators and :class:`BulletCameras` of ``width``×``height`` px."""
+    return write_config(tmp_path, bus, fake, cameras='backend = "emulated"\ntimeout_s = 0.5', devices=["0", "1", "2"],
+                        scenario=PRIOR_OFF, navigator="speed = 0.3", camera_extra=_camera_tables(width, height),
+                        perception='marker = "qr"\nmarker_size_m = 0.30\nbearing_sigma_deg = 0.1')

@@ -42,9 +42,12 @@ class _BarCameras:
         pass
 
 
-def _bar_column(image):
+def _bar_direction(k, image):
+    """The bar's direction off the optical axis (the bar cameras' pinhole model)."""
     weights = image[0].astype(float)
-    return float((weights * np.arange(image.shape[1])).sum() / weights.sum()) if weights.sum() else None
+    if not weights.sum():
+        return None
+    return math.atan2(CX - (weights * np.arange(image.shape[1])).sum() / weights.sum(), FX)
 
 
 def test_pan_offsets_are_found_by_centring_the_marker(servo_bus):
@@ -55,12 +58,31 @@ def test_pan_offsets_are_found_by_centring_the_marker(servo_bus):
     marker = (2.0, 0.0)
     pans = DynamixelPans(servo_bus.port, (1, 2, 3), tolerance_rad=np.deg2rad(0.05))
     try:
-        offsets = calibrate_pans(pans, _BarCameras(servo_bus, true_offsets, mounts, marker), _bar_column,
-                                 [FX] * 3, [CX] * 3, mounts, marker, tolerance_rad=np.deg2rad(0.1))
+        offsets = calibrate_pans(pans, _BarCameras(servo_bus, true_offsets, mounts, marker), _bar_direction,
+                                 mounts, marker, tolerance_rad=np.deg2rad(0.1))
     finally:
         pans.close()
     # one servo unit is 0.088°: the offsets are recovered to about that
     np.testing.assert_allclose(np.rad2deg(offsets), np.rad2deg(true_offsets), atol=0.2)
+
+
+def test_calibrate_pan_decodes_the_marker_in_rendered_frames_and_recovers_the_offsets(tmp_path, servo_bus, rosbridge):
+    # The robot at the start of the paper's "prior off" course; its first QR code stands 2 m ahead, the
+    # second (id 2) is in view of the left camera too — the marker id singles out the calibration one.
+    from gazefg.hw.calibration import calibrate_pan_offsets
+    from gazefg.hw.config import load_robot_config
+    from gazefg.hw.emulators.cameras import BulletCameras
+
+    from .conftest import closed_loop_config
+
+    true_offsets_deg = np.array([3.0, -2.0, 1.5])
+    config = load_robot_config(closed_loop_config(tmp_path, servo_bus, rosbridge, 640, 480))
+    cameras = BulletCameras(config.scenario, servo_bus, rosbridge, true_offsets_rad=np.radians(true_offsets_deg),
+                            resolution=[640, 480], distractors=0)
+    offsets = calibrate_pan_offsets(config, (2.0, 0.0), marker_id=1, cameras=cameras)
+    # the driver's resolution is one servo unit, 0.088°
+    np.testing.assert_allclose(np.degrees(offsets), true_offsets_deg, atol=0.15)
+    assert servo_bus.register(1, 64, 1) == 0  # torque released when the calibration closed the devices
 
 
 def _chessboard_views(K, board=(9, 6), square=0.03, n=8):
@@ -91,6 +113,7 @@ def test_intrinsics_from_chessboard_views_recover_the_camera_matrix():
     assert rms < 0.5
     assert intrinsics["fx"] == pytest.approx(FX, rel=0.02) and intrinsics["fy"] == pytest.approx(FX, rel=0.02)
     assert intrinsics["cx"] == pytest.approx(CX, abs=5) and intrinsics["cy"] == pytest.approx(240.0, abs=5)
+    assert (intrinsics["width"], intrinsics["height"]) == (W, H)
 
 
 def test_too_few_chessboard_views_is_an_error():

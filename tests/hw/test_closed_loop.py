@@ -8,49 +8,29 @@ first landmark is reached, and the MCAP log says how.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from gazefg.cli import main
 from gazefg.hw.config import load_robot_config
-from gazefg.hw.emulators.cameras import BulletCameras, bullet_intrinsics
+from gazefg.hw.emulators.cameras import BulletCameras
 from gazefg.hw.mcaplog import read_log
 from gazefg.hw.run import run_robot
 from gazefg.models import to_robot_frame
 from gazefg.rig import PAPER_MODES_DEG
 
-from .conftest import write_config
+from .conftest import MOUNTS, TRUE_OFFSETS_DEG, closed_loop_config
 
 pytestmark = pytest.mark.timeout(120)
 
-PRIOR_OFF = (Path(__file__).parents[2] / "studies/scenarios/prior-off.toml").read_text()
-WIDTH, HEIGHT = 320, 240
-MOUNTS = ([0.0, 0.15], [0.0, 0.0], [0.0, -0.15])  # the pybullet robot's cameras (0.15 m baseline)
-TRUE_OFFSETS_DEG = (1.5, -1.0, 2.0)  # the servos' shaft angle at zero gaze, as calibrate-pan would find
 STEPS = 44
 
 
-def _camera_tables(offsets_deg=TRUE_OFFSETS_DEG) -> tuple[str, ...]:
-    intr = bullet_intrinsics(WIDTH, HEIGHT)
-    table = ", ".join(f"{k} = {v}" for k, v in intr.items())
-    # range_m: how far the policy expects a 0.30 m QR code to decode in 320×240 frames
-    return tuple(f"mount_m = {m}\npan_offset_deg = {o}\nrange_m = 2.0\nintrinsics = {{ {table} }}"
-                 for m, o in zip(MOUNTS, offsets_deg))
-
-
-def _closed_loop_config(tmp_path, bus, fake, perception: str = ""):
-    return write_config(tmp_path, bus, fake, cameras='backend = "emulated"\ntimeout_s = 0.5', devices=["0", "1", "2"],
-                        scenario=PRIOR_OFF, navigator="speed = 0.3", camera_extra=_camera_tables(),
-                        perception='marker = "qr"\nmarker_size_m = 0.30\nbearing_sigma_deg = 0.1\n' + perception)
-
-
 def test_a_short_mission_reaches_the_first_landmark_closed_loop(tmp_path, servo_bus, rosbridge, capsys):
-    config = load_robot_config(_closed_loop_config(tmp_path, servo_bus, rosbridge))
+    config = load_robot_config(closed_loop_config(tmp_path, servo_bus, rosbridge))
     landmark = config.scenario.landmarks[0]
     cameras = BulletCameras(config.scenario, servo_bus, rosbridge, true_offsets_rad=np.radians(TRUE_OFFSETS_DEG),
-                            resolution=[WIDTH, HEIGHT], distractors=2)
+                            resolution=[320, 240], distractors=2)
     log_path = tmp_path / "run.mcap"
     status, code = run_robot(config, log_path, steps=STEPS, cameras=cameras, quiet=True)
     assert (status, code) == (f"step limit ({STEPS}) reached", 0)
