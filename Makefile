@@ -25,6 +25,7 @@ bench: $(STAMP)
 	$(PY) bench/estimators.py --json out/bench/estimators.json
 	$(PY) bench/bullet.py --json out/bench/bullet.json
 	$(PY) bench/perception.py --json out/bench/perception.json
+	$(PY) bench/robot_loop.py --json out/bench/robot_loop.json
 
 # The replication in the pybullet world (rendered cameras, real marker detection): about 20 min on
 # two cores. Tables, CSVs and figures in out/paper-bullet, plus the detector table and an image strip.
