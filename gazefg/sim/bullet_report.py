@@ -24,7 +24,7 @@ __all__ = ["detector_table", "write_detector_table", "image_strip", "DETECTOR_HE
 
 #: column of ``detector_table`` → header of the printed table
 DETECTOR_HEADERS = {
-    "scenario": "scenario", "policy": "policy", "estimator": "estimator", "runs": "runs",
+    "scenario": "scenario", "policy": "policy", "estimator": "estimator", "runs": "runs", "steps": "steps driven",
     "cone_pairs_per_step": "cone pairs/step", "det_markers_per_step": "decoded/step",
     "cone_recall_pct": "cone pairs decoded [%]", "cone_missed_per_step": "missed/step",
     "cone_extra_per_step": "outside cone/step", "decode_failures_per_step": "undecoded/step",
@@ -34,26 +34,28 @@ DETECTOR_HEADERS = {
 
 
 def detector_table(results: Results) -> list[dict[str, Any]]:
-    """One row per (scenario, policy, estimator) of a bullet study, over all runs and steps.
+    """One row per (scenario, policy, estimator) of a bullet study, over all runs and the steps driven.
 
     Per step and summed over cameras: camera-landmark pairs inside the rig's cones, pairs the detector
     decoded, pairs predicted but not decoded, pairs decoded outside the cones, codes located but not
     decoded; the share of cone pairs decoded; the share of images taken while a camera still panned;
-    detector exceptions; median render and perception times (three images).
+    detector exceptions; median render and perception times (three images). Steps after the last
+    landmark are left out: the robot parks at its plate, closer than any code can be decoded, while
+    the cones still contain it.
     """
     rows = []
     for group in results.groups():
         runs = results.runs_of(group)
         if not runs or "cone_pairs" not in runs[0]:
             continue
-        col = {k: np.concatenate([r[k] for r in runs]) for k in (
+        col = {k: np.concatenate([r[k][r["done"] != "true"] for r in runs]) for k in (
             "cone_pairs", "det_markers", "cone_missed", "cone_extra", "det_decode_failures", "pan_moving",
             "det_errors", "t_render_ms", "t_perception_ms")}
         steps = len(col["cone_pairs"])
         cameras = len(results.meta["config"]["rig"]["offsets_m"])
         cone = col["cone_pairs"].sum()
         rows.append({
-            "scenario": group[0], "policy": group[1], "estimator": group[2], "runs": len(runs),
+            "scenario": group[0], "policy": group[1], "estimator": group[2], "runs": len(runs), "steps": steps,
             "cone_pairs_per_step": cone / steps,
             "det_markers_per_step": col["det_markers"].sum() / steps,
             "cone_recall_pct": 100.0 * (1.0 - col["cone_missed"].sum() / cone) if cone else float("nan"),
