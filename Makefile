@@ -26,14 +26,14 @@ bench: $(STAMP)
 	$(PY) bench/bullet.py --json out/bench/bullet.json
 	$(PY) bench/perception.py --json out/bench/perception.json
 
-# The replication in the pybullet world (rendered cameras, real marker detection): about 20 min on
-# two cores. Tables, CSVs and figures in out/paper-bullet, plus the detector table and an image strip.
+# The replication in the pybullet world (rendered cameras, real marker detection): 8-18 min on two
+# shared cores. Tables, CSVs and figures in out/paper-bullet, plus the detector table and an image strip.
 study-bullet: $(STAMP)
 	$(VENV)/bin/gazefg study studies/paper-bullet.toml --out out/paper-bullet --overwrite
 	$(PY) studies/paper_bullet.py out/paper-bullet
 
 # What separates the bullet study from the kinematic one: the detector's range (0.20 m codes) and
-# the odometry (the commanded control, as in the kinematic world); prior-off only, ~10 min each.
+# the odometry (the commanded control, as in the kinematic world); prior-off only, ~3 min each.
 study-bullet-sensitivity: $(STAMP)
 	$(VENV)/bin/gazefg study studies/paper-bullet-small-markers.toml --out out/paper-bullet-small-markers --overwrite
 	$(VENV)/bin/gazefg study studies/paper-bullet-commanded-odometry.toml --out out/paper-bullet-commanded-odometry --overwrite
