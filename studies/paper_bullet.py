@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from gazefg.config import load_config
 from gazefg.loop import run_episode

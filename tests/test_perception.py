@@ -30,7 +30,7 @@ def test_a_printed_marker_decodes_to_its_id_with_exact_corners(kind, marker_id):
 
 def test_pattern_geometry():
     qr = marker_pattern("qr", 3)
-    assert qr.code_modules == 21 and qr.quiet == 4 and qr.plate_ratio == pytest.approx(29 / 21)
+    assert qr.code_modules == 21 and qr.quiet == 4 and qr.modules.shape == (29, 29)
     aruco = marker_pattern("aruco", 3)
     assert aruco.code_modules == 6 and aruco.modules.shape == (8, 8)
     assert set(np.unique(qr.modules)) == {0, 255}

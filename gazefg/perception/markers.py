@@ -12,16 +12,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Literal
 
 import cv2
 import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["MarkerKind", "MARKER_KINDS", "MarkerPattern", "marker_pattern", "check_marker_ids", "ARUCO_DICTIONARY"]
+__all__ = ["MARKER_KINDS", "MarkerPattern", "marker_pattern", "check_marker_ids", "ARUCO_DICTIONARY"]
 
-MarkerKind = Literal["qr", "aruco"]
 MARKER_KINDS: tuple[str, ...] = ("qr", "aruco")
 
 #: The ArUco dictionary used for ``aruco`` markers: 4×4 bits, 50 ids.
@@ -51,11 +49,6 @@ class MarkerPattern:
     def code_modules(self) -> int:
         """Modules across the code itself (the square a detector reports the corners of)."""
         return self.modules.shape[0] - 2 * self.quiet
-
-    @property
-    def plate_ratio(self) -> float:
-        """Side of the whole marker with its quiet zone over the side of the code."""
-        return self.modules.shape[0] / self.code_modules
 
     def image(self, px_per_module: int) -> np.ndarray:
         """The marker as an image of ``px_per_module`` pixels per module, shape (n·p, n·p), uint8."""

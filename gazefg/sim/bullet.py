@@ -39,7 +39,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..models import effective_control_cov, to_robot_frame, wrap_angle
 from ..perception import Intrinsics, MarkerDetector, PanCamera, Perception, PerceptionResult, marker_pattern
-from ..perception.markers import MARKER_KINDS, check_marker_ids
+from ..perception.markers import check_marker_ids
 from ..rig import Rig
 from ..scenario import Scenario
 from ..types import Control, Observation
@@ -181,8 +181,6 @@ class BulletWorld:
         if (not isinstance(resolution, (list, tuple)) or len(resolution) != 2
                 or not all(isinstance(r, int) and not isinstance(r, bool) and r >= 16 for r in resolution)):
             raise ConfigError(f"must be [width, height], two integers >= 16 px, got {resolution!r}", key="resolution")
-        if marker not in MARKER_KINDS:
-            raise ConfigError(f"unknown marker kind {marker!r}; allowed: {', '.join(MARKER_KINDS)}", key="marker")
         check_marker_ids(marker, scenario.marker_ids, key="marker")
         if floor not in FLOORS:
             raise ConfigError(f"unknown floor {floor!r}; allowed: {', '.join(FLOORS)}", key="floor")
