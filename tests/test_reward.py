@@ -54,12 +54,17 @@ def test_kl_divergence_against_monte_carlo():
     assert gaussian.kl_divergence(mp, cp, mp, cp) == pytest.approx(0.0, abs=1e-12)
 
 
-@pytest.mark.parametrize("offsets", [None, [(0.05, 0.15), (0.05, 0.0), (0.05, -0.15)]])
-def test_vectorised_hypothetical_updates_equal_filterpy_updates(offsets):
+@pytest.mark.parametrize(
+    "offsets,W",
+    [(None, None), ([(0.05, 0.15), (0.05, 0.0), (0.05, -0.15)], [[0.01, 0.004], [0.004, 0.02]])],
+    ids=["paper-rig", "offset-cameras-correlated-noise"],
+)
+def test_vectorised_hypothetical_updates_equal_filterpy_updates(offsets, W):
     """Every draw's KL, all modes: the batch (information form) equals a filterpy EKF per draw."""
     rig = Rig.paper()
     if offsets:
-        rig = Rig(tuple(Camera(c.name, c.fov_rad, c.range_m, o) for c, o in zip(rig.cameras, offsets)), rig.modes)
+        cams = tuple(Camera(c.name, c.fov_rad, c.range_m, o) for c, o in zip(rig.cameras, offsets))
+        rig = Rig(cams, rig.modes, np.array(W), rig.bearing_var)
     means = np.array([[2.0, 0.2], [1.0, 1.5], [-0.2, 0.9]])  # the last one behind-left: bearings wrap
     covs = SPD
     fast = landmark_kl_samples(means, covs, rig, 40, np.random.default_rng(11))

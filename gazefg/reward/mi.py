@@ -61,6 +61,8 @@ class _RigConstants:
     """What the reward needs of a rig on every call, computed once per rig."""
 
     origins: np.ndarray  # (U, 2): the distinct camera positions bearings are measured from
+    centred: bool  # all cameras at the robot origin (the paper's rig)
+    diagonal: bool  # W is diagonal
     powers: np.ndarray  # (C,): 2**c, to turn "which cameras see it" into one integer code
     column_by_code: np.ndarray  # (2**C,): observation set of each code
     is_bearing: np.ndarray  # (1 + U + S,) float: 1 for bearing columns
@@ -94,7 +96,8 @@ def _constants(rig: Rig) -> _RigConstants:
     pairs_of[1 + U :] = pair_counts
     w_inv = np.linalg.inv(rig.stereo_cov)
     return _RigConstants(
-        origins, 2 ** np.arange(n_cam), by_code, is_bearing, origin_of, pairs_of, pair_counts, w_inv,
+        origins, bool(U == 1 and not origins.any()), bool(rig.stereo_cov[0, 1] == 0 and rig.stereo_cov[1, 0] == 0),
+        2 ** np.arange(n_cam), by_code, is_bearing, origin_of, pairs_of, pair_counts, w_inv,
         w_inv @ np.linalg.cholesky(rig.stereo_cov), np.multiply.outer(np.array(pair_counts, dtype=float), w_inv),
     )
 
@@ -143,8 +146,8 @@ def hypothetical_observations(
     info[:, 1 : 1 + U] = inv_var * h[..., :, None] * h[..., None, :]
     info[:, 1 + U :] = const.stereo_info
     origin = const.origin_of[column] if U > 1 else 0  # (L, K, M): each draw's bearing origin
-    ox, oy = const.origins[origin, 0], const.origins[origin, 1]
-    innovation = wrap_angle(np.arctan2(y - oy, x - ox) + np.sqrt(rig.bearing_var) * rng.standard_normal((L, K, M))
+    bx, by = (x, y) if const.centred else (x - const.origins[origin, 0], y - const.origins[origin, 1])
+    innovation = wrap_angle(np.arctan2(by, bx) + np.sqrt(rig.bearing_var) * rng.standard_normal((L, K, M))
                             - np.arctan2(dy, dx)[lane, origin])
     along = (const.is_bearing[column] * inv_var * innovation)[..., None] * h[lane, origin]  # (L, K, M, 2)
 
@@ -155,8 +158,12 @@ def hypothetical_observations(
     w, a = const.stereo_w_inv, const.stereo_w_inv_chol
     ex, ey = x - means[:, None, None, 0], y - means[:, None, None, 1]
     root_n = np.sqrt(n)
-    along[..., 0] += n * (w[0, 0] * ex + w[0, 1] * ey) + root_n * (a[0, 0] * nu[..., 0] + a[0, 1] * nu[..., 1])
-    along[..., 1] += n * (w[1, 0] * ex + w[1, 1] * ey) + root_n * (a[1, 0] * nu[..., 0] + a[1, 1] * nu[..., 1])
+    if const.diagonal:  # the usual W = diag(σx², σy²): half the products are zero
+        along[..., 0] += n * w[0, 0] * ex + root_n * a[0, 0] * nu[..., 0]
+        along[..., 1] += n * w[1, 1] * ey + root_n * a[1, 1] * nu[..., 1]
+    else:
+        along[..., 0] += n * (w[0, 0] * ex + w[0, 1] * ey) + root_n * (a[0, 0] * nu[..., 0] + a[0, 1] * nu[..., 1])
+        along[..., 1] += n * (w[1, 0] * ex + w[1, 1] * ey) + root_n * (a[1, 0] * nu[..., 0] + a[1, 1] * nu[..., 1])
     return HypotheticalObservations(column, info, along, const.pair_counts)
 
 
