@@ -22,6 +22,10 @@ COMMANDS: dict[str, str] = {
     "study": "gazefg.commands.study",
     "plot": "gazefg.commands.plot",
     "detect": "gazefg.perception.cli",
+    "robot": "gazefg.commands.robot",
+    "log": "gazefg.commands.log",
+    "calibrate-pan": "gazefg.commands.calibrate_pan",
+    "calibrate-camera": "gazefg.commands.calibrate_camera",
 }
 
 
