@@ -169,12 +169,12 @@ def _mission(scenario: Scenario, ids: list | None, top: _Table) -> Scenario:
 
 def _perception(t: _Table, scenario: Scenario) -> dict:
     """The ``[perception]`` table: the detector and its marker options, validated."""
-    from ..perception.markers import MARKER_KINDS, check_marker_ids
+    from ..perception.markers import check_marker_ids
 
     detector = t.get("detector", str, "markers", lambda v: v in ("markers", "none"),
                      "'markers' (gazefg.perception) or 'none' (a dry run on the priors)")
-    marker = t.get("marker", str, "qr", lambda v: v in MARKER_KINDS, " or ".join(map(repr, MARKER_KINDS)))
-    try:
+    marker = t.get("marker", str, "qr")
+    try:  # the kind, and whether the mission's ids exist in it
         check_marker_ids(marker, scenario.marker_ids)
     except ConfigError as exc:
         raise t.error("marker", exc.message) from None

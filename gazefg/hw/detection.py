@@ -122,16 +122,19 @@ class MarkerPerception:
         self.bearing_sigma_rad, self.marker_size_m = float(bearing_sigma_rad), marker_size_m
 
     def __call__(self, frames: Sequence[Frame | None], pans_rad: np.ndarray) -> Detected:
-        present = [k for k, frame in enumerate(frames) if frame is not None]
+        # An empty image (a broken transfer) is no frame either, but one worth reporting.
+        errors = {self.cameras[k].name: "the frame is empty" for k, f in enumerate(frames)
+                  if f is not None and not f.image.size}
+        present = [k for k, frame in enumerate(frames) if frame is not None and frame.image.size]
         if not present:
-            return Detected([])
+            return Detected([], errors=errors)
         prepared = [self.cameras[k].prepare(frames[k].image) for k in present]
         perception = Perception([PanCamera(p.intrinsics, self.mounts_m[k]) for k, p in zip(present, prepared)],
                                 self.detector, self.marker_ids, self.bearing_sigma_rad)
         result = perception.process([p.image for p in prepared], np.asarray(pans_rad, dtype=float)[present])
         # Observations name cameras by their index among those that delivered: back to rig indices.
         observations = [replace(o, cameras=tuple(present[c] for c in o.cameras)) for o in result.observations]
-        markers, counts, errors = [], {}, {}
+        markers, counts = [], {}
         for i, (k, p, report) in enumerate(zip(present, prepared, result.reports)):
             name = self.cameras[k].name
             for det in report.detections:

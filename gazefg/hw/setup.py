@@ -102,7 +102,8 @@ def check_camera_source(config: RobotConfig, cameras: Cameras | None) -> None:
     raise ConfigError(message, file=config.file, key="cameras.backend")
 
 
-def open_devices(config: RobotConfig, stack: ExitStack, cameras: Cameras | None = None) -> tuple[Cameras, PanServos, Base]:
+def open_devices(config: RobotConfig, stack: ExitStack,
+                 cameras: Cameras | None = None) -> tuple[Cameras, PanServos, Base]:
     """Open pans, cameras and base (in that order), each registered on ``stack`` so that a failure of
     a later one closes the earlier ones. The caller pops the stack once a RobotWorld owns them.
 

@@ -48,7 +48,7 @@ def _true_bearings_deg() -> np.ndarray:
 
 
 def _perception(intrinsics: list[dict], detect_width_px: int | None = None) -> MarkerPerception:
-    cameras = [CameraImaging(name, intr, detect_width_px) for name, intr in zip(("left", "middle", "right"), intrinsics)]
+    cameras = [CameraImaging(n, intr, detect_width_px) for n, intr in zip(("left", "middle", "right"), intrinsics)]
     return MarkerPerception(cameras, MOUNTS, MarkerDetector("qr", known_ids=[7]), [7], np.radians(0.05),
                             marker_size_m=0.30)
 
@@ -81,6 +81,11 @@ def test_a_missing_frame_leaves_that_camera_out_with_rig_indices_kept(frames_640
     np.testing.assert_allclose(bearing.origin, MOUNTS[1])
     assert np.degrees(bearing.value[0]) == pytest.approx(_true_bearings_deg()[1], abs=0.03)
     assert _perception([bullet_intrinsics(640, 480)] * 3)(_frames([None] * 3), PANS).observations == []
+    # an empty image (a broken transfer) is left out too, and said so
+    empty = np.zeros((0, 0, 3), np.uint8)
+    detected = _perception([bullet_intrinsics(640, 480)] * 3)(_frames([frames_640[0], empty, frames_640[2]]), PANS)
+    assert [(o.kind, o.cameras) for o in detected.observations] == [("stereo", (0, 2))]
+    assert detected.errors == {"middle": "the frame is empty"}
 
 
 def test_detecting_on_a_downscaled_frame_keeps_the_bearings():
@@ -126,7 +131,7 @@ def test_a_frame_of_another_size_than_calibrated_is_a_device_error(frames_640):
 
 
 @pytest.mark.parametrize("table, message", [
-    ('marker = "apriltag"', r"perception.marker: must be 'qr' or 'aruco', got 'apriltag'"),
+    ('marker = "apriltag"', r"perception.marker: unknown marker kind 'apriltag'; allowed: qr, aruco"),
     ('marker = "aruco"\n', r"perception.marker: marker id 60 does not exist in the ArUco dictionary"),
     ("detect_width = 1024", r"perception.detect_width: unknown key \(did you mean 'detect_width_px'\?\)"),
     ("max_tilt_deg = 200", r"perception.max_tilt_deg: must be at most 180"),
