@@ -33,7 +33,8 @@ class StepRecord:
         control: the commanded (v, ω); decision: the policy's choice for the next step.
         odom_pose: dead-reckoned world pose from the odometry the belief was predicted with.
         true_pose, true_landmarks_robot, visited: ground truth where the world has it (else None).
-        t_estimate_ms, t_decide_ms: wall time of update + predict, and of the decision.
+        t_estimate_ms, t_decide_ms: CPU time of update + predict, and of the decision (the
+            process's CPU time: on a shared machine wall time mostly measures the other users).
         info: the world's per-step diagnostics.
     """
 
@@ -89,21 +90,21 @@ def run_episode(
     for t in range(steps):
         gaze = rig.gaze(mode)
         observations = world.observe(gaze)
-        tic = time.perf_counter()
+        tic = time.process_time()
         belief.update(observations)
-        t_update = time.perf_counter() - tic
+        t_update = time.process_time() - tic
         means, covs = belief.landmarks()
         entropy = belief.entropy()
         control = navigator.control(belief)
-        tic = time.perf_counter()
+        tic = time.process_time()
         decision = policy.choose(belief, control, navigator.current)
-        t_decide = time.perf_counter() - tic
+        t_decide = time.process_time() - tic
         truth = world.truth()
         info = world.step_info()
         odometry = world.apply(control, rig.gaze(decision.mode))
-        tic = time.perf_counter()
+        tic = time.process_time()
         belief.predict(odometry, dt)
-        t_predict = time.perf_counter() - tic
+        t_predict = time.process_time() - tic
         navigator.moved(odometry, dt)
         record = StepRecord(
             t=t,
