@@ -37,8 +37,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from .files import csv_text, write_atomic  # noqa: E402
-from .report import Results, group_table  # noqa: E402
+from .report import Results, group_table, print_tables, write_table  # noqa: E402
 
 __all__ = ["landmark_errors", "nees_band", "comparison_table", "print_comparison", "write_comparison",
            "draw_comparison", "report_comparison"]
@@ -182,32 +181,15 @@ def _cells(row: dict[str, Any], mode_names: list[str]) -> list[str]:
 
 def print_comparison(results: Results, rows: list[dict[str, Any]]) -> None:
     """The comparison table on the terminal, one table per scenario."""
-    from rich.console import Console
-    from rich.markup import escape
-    from rich.table import Table
-
     mode_names = list(results.meta["config"]["rig"]["gaze_deg"])
-    console = Console(width=None if Console().is_terminal else 200)
-    for scenario in dict.fromkeys(r["scenario"] for r in rows):
-        table = Table(title=f"{results.meta['config']['study']['name']} — {scenario}: estimators compared")
-        for h in _HEADERS[1:]:
-            table.add_column(escape(h), justify="left" if h in ("policy", "estimator", "modes [%]") else "right")
-        for row in rows:
-            if row["scenario"] == scenario:
-                table.add_row(*_cells(row, mode_names)[1:])
-        console.print(table)
+    print_tables(f"{results.meta['config']['study']['name']}: estimators compared", _HEADERS,
+                 [_cells(r, mode_names) for r in rows], left=("policy", "estimator", "modes [%]"), width=200)
 
 
 def write_comparison(results: Results, rows: list[dict[str, Any]]) -> list[Path]:
     """``tables/estimators.csv`` (numbers) and ``tables/estimators.md`` (the printed table)."""
-    folder = results.out / "tables"
-    folder.mkdir(exist_ok=True)
     mode_names = list(results.meta["config"]["rig"]["gaze_deg"])
-    write_atomic(folder / "estimators.csv", csv_text(rows))
-    lines = ["| " + " | ".join(_HEADERS) + " |", "|" + "---|" * len(_HEADERS)]
-    lines += ["| " + " | ".join(_cells(r, mode_names)) + " |" for r in rows]
-    write_atomic(folder / "estimators.md", "\n".join(lines) + "\n")
-    return [folder / "estimators.csv", folder / "estimators.md"]
+    return write_table(results.out / "tables", "estimators", rows, _HEADERS, [_cells(r, mode_names) for r in rows])
 
 
 def _save(fig, path: Path) -> Path:

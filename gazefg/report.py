@@ -15,7 +15,7 @@ from .scenario import Scenario, scenario_from_dict
 from .files import csv_text, read_csv, write_atomic
 from .study import META_FILE
 
-__all__ = ["Results", "load_results", "group_table", "print_table", "write_tables"]
+__all__ = ["Results", "load_results", "group_table", "print_table", "write_tables", "print_tables", "write_table"]
 
 Group = tuple[str, str, str]  # scenario, policy, estimator
 
@@ -113,31 +113,45 @@ def _headers(n_landmarks: int) -> list[str]:
             *[f"L{j} seen [step] (runs)" for j in range(1, n_landmarks + 1)]]
 
 
-def print_table(results: Results, rows: list[dict[str, Any]]) -> None:
-    """The summary per scenario, policy and estimator, on the terminal (first sightings: median step)."""
+def print_tables(title: str, headers: list[str], cells: list[list[str]], left: tuple[str, ...] = ("policy", "estimator"),
+                 width: int = 140) -> None:
+    """Print rows of ``cells`` (first cell: the scenario) as one rich table per scenario."""
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
 
-    console = Console(width=None if Console().is_terminal else 140)
-    for scenario in dict.fromkeys(r["scenario"] for r in rows):
-        n = results.scenarios[scenario].n_landmarks
-        table = Table(title=f"{results.meta['config']['study']['name']} — {scenario}")
-        for h in _headers(n)[1:]:
-            table.add_column(escape(h), justify="left" if h in ("policy", "estimator") else "right")
-        for row in rows:
-            if row["scenario"] == scenario:
-                table.add_row(*_cells(row, n)[1:])
+    console = Console(width=None if Console().is_terminal else width)
+    for scenario in dict.fromkeys(c[0] for c in cells):
+        table = Table(title=f"{title} — {scenario}")
+        for h in headers[1:]:
+            table.add_column(escape(h), justify="left" if h in left else "right")
+        for c in cells:
+            if c[0] == scenario:
+                table.add_row(*c[1:])
         console.print(table)
+
+
+def write_table(folder: Path, stem: str, rows: list[dict[str, Any]], headers: list[str], cells: list[list[str]]) -> list[Path]:
+    """``folder/stem.csv`` (the numbers of ``rows``) and ``folder/stem.md`` (the printed cells)."""
+    folder.mkdir(exist_ok=True)
+    write_atomic(folder / f"{stem}.csv", csv_text(rows) if rows else "")
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    lines += ["| " + " | ".join(c) + " |" for c in cells]
+    write_atomic(folder / f"{stem}.md", "\n".join(lines) + "\n")
+    return [folder / f"{stem}.csv", folder / f"{stem}.md"]
+
+
+def _all_cells(results: Results, rows: list[dict[str, Any]]) -> list[list[str]]:
+    return [_cells(r, results.scenarios[r["scenario"]].n_landmarks) for r in rows]
+
+
+def print_table(results: Results, rows: list[dict[str, Any]]) -> None:
+    """The summary per scenario, policy and estimator, on the terminal (first sightings: median step)."""
+    n = max((s.n_landmarks for s in results.scenarios.values()), default=0)
+    print_tables(results.meta["config"]["study"]["name"], _headers(n), _all_cells(results, rows))
 
 
 def write_tables(results: Results, rows: list[dict[str, Any]]) -> list[Path]:
     """``tables/summary.csv`` (numbers) and ``tables/summary.md`` (the printed table)."""
-    folder = results.out / "tables"
-    folder.mkdir(exist_ok=True)
     n = max((s.n_landmarks for s in results.scenarios.values()), default=0)
-    write_atomic(folder / "summary.csv", csv_text(rows) if rows else "")
-    lines = ["| " + " | ".join(_headers(n)) + " |", "|" + "---|" * len(_headers(n))]
-    lines += ["| " + " | ".join(_cells(r, results.scenarios[r["scenario"]].n_landmarks)) + " |" for r in rows]
-    write_atomic(folder / "summary.md", "\n".join(lines) + "\n")
-    return [folder / "summary.csv", folder / "summary.md"]
+    return write_table(results.out / "tables", "summary", rows, _headers(n), _all_cells(results, rows))
