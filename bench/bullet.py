@@ -17,7 +17,6 @@ Target: ≤ 150 ms per step at 640×480.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
@@ -32,6 +31,8 @@ from gazefg.rig import Rig
 from gazefg.scenario import load_scenario
 from gazefg.sim._pybullet import pybullet
 from gazefg.sim.bullet import BulletWorld
+
+from _common import write_json
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "studies" / "scenarios" / "prior-close.toml"
@@ -126,10 +127,8 @@ def main() -> None:
     print(f"target at 640×480: ≤ {TARGET_MS:.0f} ms per step — median {at640:.0f} ms: "
           f"{'met' if at640 <= TARGET_MS else 'NOT met'} ({1000 / at640:.1f}× faster than real time at 1 Hz)")
     print("core = render + detect + estimate + decide (what the issue's target names); step = core + physics + loop")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"seed": SEED, "scenario": SCENARIO.name, "results": results,
-                                               "target_ms": TARGET_MS}, indent=1))
+    write_json(args.json, {"seed": SEED, "scenario": SCENARIO.name, "results": results,
+                                               "target_ms": TARGET_MS})
 
 
 if __name__ == "__main__":

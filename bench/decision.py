@@ -19,7 +19,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: CPU time = this thread's work
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import statistics  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -33,6 +32,8 @@ from gazefg.policy import Decision, make_policy  # noqa: E402
 from gazefg.reward import RewardWeights, total_reward  # noqa: E402
 from gazefg.study import run_study  # noqa: E402
 from gazefg.testing import reference_kl_samples  # noqa: E402
+
+from _common import write_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CONTROL = Control(0.1, 0.05)
@@ -95,10 +96,7 @@ def main() -> None:
         results["study_runs"] = len(config.scenarios) * len(config.study.policies) * config.study.runs
         print(f"whole study ({results['study_runs']} runs × {config.study.steps} steps, process pool): "
               f"{results['study_s']:.1f} s median of 3")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(results, indent=1))
-        print(f"wrote {args.json}")
+    write_json(args.json, results)
 
 
 if __name__ == "__main__":

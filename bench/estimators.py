@@ -28,7 +28,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: CPU time = this thread's work
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -40,6 +39,8 @@ from gazefg.models import wrap_angle  # noqa: E402
 from gazefg.policy import make_policy  # noqa: E402
 from gazefg.scenario import Scenario  # noqa: E402
 from gazefg.sim.kinematic import KinematicWorld  # noqa: E402
+
+from _common import write_json  # noqa: E402
 
 clock = time.process_time  # CPU seconds of this process (see the module docstring)
 
@@ -174,10 +175,7 @@ def main() -> None:
         results["ratios"] = ratios
     results["targets"] = [{"target": t, "value": v, "limit": lim, "met": v <= lim} for t, v, lim in targets]
     results["load_average_end"] = os.getloadavg()[0]
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(results, indent=1))
-        print(f"wrote {args.json}")
+    write_json(args.json, results)
 
 
 if __name__ == "__main__":

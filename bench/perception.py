@@ -20,7 +20,6 @@ decoded reliably, so a Gaussian of that σ covers the tail.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -30,6 +29,8 @@ from gazefg.models import wrap_angle
 from gazefg.rig import Rig
 from gazefg.scenario import scenario_from_dict
 from gazefg.sim.bullet import DEFAULT_BEARING_SIGMA_DEG, BulletWorld
+
+from _common import write_json
 
 RANGES_M = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)
 MAX_OFF_NORMAL_DEG = 40.0
@@ -137,15 +138,13 @@ def main() -> None:
     else:
         recommended = float("nan")
         print("no range bin was decoded in ≥ 80 % of the images: no σβ recommendation")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({
+    write_json(args.json, {
             "marker": args.marker, "marker_size_m": world.marker_size_m, "resolution": [width, height],
             "blur_sigma_px": args.blur, "noise_sigma": args.noise, "poses_per_range": args.poses,
             "bins": [{k: v for k, v in row.items() if k != "bearing_errors_deg"} for row in rows],
             "bearing_rms_deg": rms(errors), "recommended_sigma_deg": recommended,
             "declared_sigma_deg": DEFAULT_BEARING_SIGMA_DEG,
-        }, indent=1))
+        })
 
 
 if __name__ == "__main__":

@@ -32,7 +32,6 @@ error against the rendered geometry) is measured apart, untimed.
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing
 import os
 import statistics
@@ -54,6 +53,8 @@ from gazefg.loop import run_episode
 from gazefg.models import to_robot_frame
 from gazefg.rig import Rig
 from gazefg.sim.bullet import BulletWorld
+
+from _common import write_json
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "studies" / "scenarios" / "prior-off.toml"
@@ -243,14 +244,11 @@ def main() -> None:
         r = by["640×480"] if size == 640 else tuned
         print(f"target ≤ {target:.0f} ms at {size} px: {r['cpu_median_ms']:.0f} ms "
               f"({'met' if r['cpu_median_ms'] <= target else 'MISSED'})")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({
+    write_json(args.json, {
             "clock": "time.process_time (CPU of this process, all threads); emulators in a child process",
             "cpus": os.cpu_count(), "load_avg": os.getloadavg(), "rows": rows,
             "ratio_2048_tuned_over_baseline": ratio, "targets_ms": TARGETS_MS,
-        }, indent=1))
-        print(f"wrote {args.json}")
+        })
 
 
 if __name__ == "__main__":
