@@ -75,7 +75,7 @@ def main() -> None:
     print(f"one decision, CPU time: {'K':>5} {'vectorised [µs]':>16} {'straightforward [µs]':>21} {'ratio':>7}")
     for k, (fast_n, slow_n) in REPEATS.items():
         policy = make_policy("active", rig, samples=k)
-        policy.reset(np.random.default_rng(0), "a")
+        policy.reset(np.random.default_rng(0))
         rng = np.random.default_rng(1)
         fast, slow = [], []
         for _ in range(3):  # interleave, so both see the same machine load
@@ -93,7 +93,7 @@ def main() -> None:
                 run_study(config, out, progress=False)
                 times.append(time.perf_counter() - t0)
         results["study_s"] = statistics.median(times)
-        results["study_runs"] = len(config.scenarios) * len(config.study.policies) * config.study.runs
+        results["study_runs"] = len(config.scenarios) * len(config.study.policies) * len(config.study.estimators) * config.study.runs
         print(f"whole study ({results['study_runs']} runs × {config.study.steps} steps, process pool): "
               f"{results['study_s']:.1f} s median of 3")
     write_json(args.json, results)

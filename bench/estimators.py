@@ -83,7 +83,7 @@ def run(name: str, params: dict, n: int, steps: int, rig: Rig, decide_every: int
     belief = make_estimator(name, *scenario.robot_frame_prior(), control_cov=CONTROL_COV, **params)
     policies = {k: make_policy("active", rig, samples=k) for k in SAMPLES}
     for k, policy in policies.items():
-        policy.reset(np.random.default_rng(k), "a")
+        policy.reset(np.random.default_rng(k))
     times = {"step": [], **{f"decide_{k}": [] for k in SAMPLES}, "n_obs": []}
     modes = rig.mode_names
     for t in range(steps):
@@ -106,7 +106,7 @@ def run(name: str, params: dict, n: int, steps: int, rig: Rig, decide_every: int
     return out
 
 
-def summarise(t: dict[str, np.ndarray]) -> dict[str, float]:
+def summarise(t: dict[str, np.ndarray], decide_every: int) -> dict[str, float]:
     step = t["step"]
     row = {"step_p50_ms": float(np.median(step)), "step_p95_ms": float(np.percentile(step, 95)),
            "first50_p50_ms": float(np.median(step[:EDGE])), "last50_p50_ms": float(np.median(step[-EDGE:])),
@@ -115,12 +115,11 @@ def summarise(t: dict[str, np.ndarray]) -> dict[str, float]:
            "observations_per_step": float(np.mean(t["n_obs"])), "steps_observing": float(np.mean(t["n_obs"] > 0))}
     row["growth"] = row["last50_p50_ms"] / row["first50_p50_ms"]
     row["growth_after_first_lap"] = row["last50_p50_ms"] / row["second50_p50_ms"]
-    every = len(step) // len(t[f"decide_{SAMPLES[0]}"])
     for k in SAMPLES:
         d = t[f"decide_{k}"]
         row[f"decide{k}_p50_ms"] = float(np.median(d))
         row[f"decide{k}_p95_ms"] = float(np.percentile(d, 95))
-        row[f"step_decide{k}_p50_ms"] = float(np.median(step[::every][:len(d)] + d))
+        row[f"step_decide{k}_p50_ms"] = float(np.median(step[::decide_every][:len(d)] + d))
     return row
 
 
@@ -145,7 +144,7 @@ def main() -> None:
     for n in args.sizes:
         for name, label, params in variants:
             every = args.decide_every or max(1, n // 16)
-            row = summarise(run(name, params, n, args.steps, rig, every))
+            row = summarise(run(name, params, n, args.steps, rig, every), every)
             row["decide_every"] = every
             results["runs"][f"{label} N={n}"] = {"estimator": name, "label": label, "n_landmarks": n, **row}
             print(f"{n:>3} {label:<18} {row['steps_observing']:>6.0%} {row['observations_per_step']:>8.2f} {row['step_p50_ms']:>9.3f} "

@@ -12,11 +12,11 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .errors import EstimatorError
+from .errors import ConfigError, EstimatorError
 from .rig import Rig
 from .types import Control, Observation
 
-__all__ = ["Belief", "BeliefBase", "as_prior"]
+__all__ = ["Belief", "BeliefBase", "as_prior", "check_control_cov", "check_landmarks"]
 
 
 @runtime_checkable
@@ -44,8 +44,8 @@ class Belief(Protocol):
     def information_gains(
         self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
     ) -> np.ndarray:
-        """:meth:`information_gain` for several landmarks and every mode of ``rig`` at once, with the
-        same draws shared across modes; shape (len(landmarks), M), nats."""
+        """:meth:`information_gain` for several landmarks and every mode of ``rig`` at once (each mode
+        with its own ``samples`` draws); shape (len(landmarks), M), nats."""
 
     def copy(self) -> Belief:
         """An independent copy: changing it never changes this belief."""
@@ -86,3 +86,24 @@ def as_prior(means: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray, np.ndarra
                 f"prior covariance of landmark {j + 1} must be symmetric positive definite, got {c.tolist()}"
             )
     return means, covs
+
+
+def check_control_cov(control_cov: np.ndarray) -> np.ndarray:
+    """Q as a (2, 2) symmetric positive semi-definite array, or a :class:`ConfigError`."""
+    q = np.asarray(control_cov, dtype=float)
+    if q.size != 4 or not np.all(np.isfinite(q)):
+        raise ConfigError(f"must be a finite 2×2 covariance of (v, ω), got {np.asarray(control_cov).tolist()}",
+                          key="control_cov")
+    q = q.reshape(2, 2)
+    if not np.allclose(q, q.T) or np.linalg.eigvalsh(q)[0] < 0.0:
+        raise ConfigError(f"must be symmetric positive semi-definite, got {q.tolist()}", key="control_cov")
+    return q.copy()
+
+
+def check_landmarks(observations: Sequence[Observation], n_landmarks: int) -> None:
+    """Raise an :class:`EstimatorError` before any update if an observation names an unknown landmark."""
+    for obs in observations:
+        if not 0 <= obs.landmark < n_landmarks:
+            raise EstimatorError(
+                f"observation of landmark index {obs.landmark}, but the belief tracks {n_landmarks}"
+            )

@@ -41,6 +41,7 @@ class DaskExecutor:
         self.scheduler = scheduler
         self.timeout_s = float(timeout_s)
         self._client = None
+        self._unseen: set = set()
 
     def imap(self, fn: Callable, items: Iterable) -> Iterator:
         from distributed import Client, as_completed
@@ -51,8 +52,17 @@ class DaskExecutor:
             raise StudyError(f"no Dask scheduler answered at {self.scheduler} within {self.timeout_s:g} s ({exc})") from None
         # pure=False: every run is its own task even if two were ever to look alike.
         futures = self._client.map(fn, list(items), pure=False)
+        self._unseen = set(futures)
         for future in as_completed(futures):
+            self._unseen.discard(future)
             yield future.result()
+
+    def finished(self) -> Iterator:
+        """Results of runs that completed but were not handed out yet (after an interruption)."""
+        for future in list(self._unseen):
+            if future.status == "finished":
+                self._unseen.discard(future)
+                yield future.result()
 
     def shutdown(self) -> None:
         if self._client is not None:

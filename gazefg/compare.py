@@ -17,7 +17,7 @@ its true robot-frame position at every step), for studies that ran more than one
 - visits (also run by run against the first estimator of the study: with common random numbers
   the runs pair up, and the discordant pairs get an exact sign test), first sightings, final
   entropy, the chosen-mode distribution and per-step cost (median and 95th percentile
-  milliseconds of estimation and of the decision, wall clock as the loop records it).
+  milliseconds of estimation and of the decision, CPU time as the loop records it).
 
 The belief's entropy is the estimator's own: the sum of the marginal entropies for the independent
 EKF, the joint entropy for the joint estimators (lower by the information the landmarks share).
@@ -37,6 +37,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
+from .models import gaussian_entropy  # noqa: E402
+from .plots import save_figure  # noqa: E402
 from .report import Results, group_table, print_tables, write_table  # noqa: E402
 
 __all__ = ["landmark_errors", "nees_band", "comparison_table", "print_comparison", "write_comparison",
@@ -83,11 +85,9 @@ def nees_band(runs: int, level: float = 0.95) -> tuple[float, float]:
 
 def _marginal_entropy(run: dict[str, np.ndarray], n_landmarks: int, step: int) -> float:
     """Sum over landmarks of the marginal differential entropies at ``step``, nats."""
-    total = 0.0
-    for j in range(1, n_landmarks + 1):
-        det = run[f"l{j}_sxx"][step] * run[f"l{j}_syy"][step] - run[f"l{j}_sxy"][step] ** 2
-        total += 0.5 * (2 * np.log(2 * np.pi * np.e) + np.log(det))
-    return float(total)
+    covs = np.array([[[run[f"l{j}_sxx"][step], run[f"l{j}_sxy"][step]], [run[f"l{j}_sxy"][step], run[f"l{j}_syy"][step]]]
+                     for j in range(1, n_landmarks + 1)])
+    return float(np.sum(gaussian_entropy(covs)))
 
 
 def _visited_all(results: Results, group: tuple[str, str, str]) -> dict[int, bool]:
@@ -192,12 +192,6 @@ def write_comparison(results: Results, rows: list[dict[str, Any]]) -> list[Path]
     return write_table(results.out / "tables", "estimators", rows, _HEADERS, [_cells(r, mode_names) for r in rows])
 
 
-def _save(fig, path: Path) -> Path:
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
 def _estimators(results: Results) -> list[str]:
     return list(dict.fromkeys(g[2] for g in results.groups()))
 
@@ -238,7 +232,7 @@ def nees_figure(results: Results, scenario: str, folder: Path) -> Path:
     axes[0, 0].legend(fontsize=7, loc="upper left")
     fig.suptitle(f"{scenario}: landmark NEES over time (χ²(2) mean 2; above the band = overconfident)")
     fig.tight_layout()
-    return _save(fig, folder / f"nees_{scenario}.png")
+    return save_figure(fig, folder / f"nees_{scenario}")[0]
 
 
 def rmse_figure(results: Results, scenario: str, folder: Path) -> Path:
@@ -259,7 +253,7 @@ def rmse_figure(results: Results, scenario: str, folder: Path) -> Path:
     ax.set_title(f"{scenario}: landmark position error over time (all landmarks, all runs)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    return _save(fig, folder / f"rmse_{scenario}.png")
+    return save_figure(fig, folder / f"rmse_{scenario}")[0]
 
 
 def _bars(ax, rows: list[dict[str, Any]], estimators: list[str], labels: list[str], value) -> None:
@@ -286,7 +280,7 @@ def visits_figure(results: Results, rows: list[dict[str, Any]], folder: Path) ->
     left.legend(fontsize=8)
     fig.suptitle("Landmarks visited, per estimator")
     fig.tight_layout()
-    return _save(fig, folder / "visits.png")
+    return save_figure(fig, folder / "visits")[0]
 
 
 def cost_figure(results: Results, folder: Path) -> Path:
@@ -312,7 +306,7 @@ def cost_figure(results: Results, folder: Path) -> Path:
     axes[0].legend(fontsize=8)
     fig.suptitle("Cost per step, per estimator (all scenarios and runs)")
     fig.tight_layout()
-    return _save(fig, folder / "cost.png")
+    return save_figure(fig, folder / "cost")[0]
 
 
 def draw_comparison(results: Results, rows: list[dict[str, Any]]) -> list[Path]:

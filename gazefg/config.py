@@ -50,6 +50,12 @@ def _nonempty(v) -> str | None:
     return None if len(v) > 0 else "must not be empty"
 
 
+def _offsets(v) -> str | None:
+    if not v:
+        return "needs one [x, y] entry per camera"
+    return None if all(len(o) == 2 for o in v) else "each camera offset must be [x, y] in m"
+
+
 def _fov(v) -> str | None:
     return None if 0 < v <= 360 else "must be in (0, 360] degrees"
 
@@ -65,7 +71,8 @@ class RigConfig:
     fov_deg: float = field(default=50.0, metadata=_check(_fov))
     range_m: float = field(default=2.5, metadata=_check(_positive))
     gaze_deg: dict[str, list[float]] = field(default_factory=lambda: {m: list(g) for m, g in PAPER_MODES_DEG.items()})
-    offsets_m: list[list[float]] = field(default_factory=lambda: [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    offsets_m: list[list[float]] = field(default_factory=lambda: [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]],
+                                         metadata=_check(_offsets))
     stereo_var: list[float] = field(default_factory=lambda: [0.01, 0.02], metadata=_check(_variances, 2))
     bearing_var: float = field(default=0.05, metadata=_check(_positive))
 
@@ -110,7 +117,7 @@ class StudySection:
 
     scenarios: list[str] = field(default_factory=list, metadata=_check(_nonempty))
     name: str = "study"
-    seed: int = 2015
+    seed: int = field(default=2015, metadata=_check(_nonneg))
     runs: int = field(default=10, metadata=_check(_at_least_one))
     steps: int = field(default=150, metadata=_check(_at_least_one))
     dt: float = field(default=1.0, metadata=_check(_positive))
@@ -359,13 +366,13 @@ def config_from_dict(data: dict[str, Any], path: str | None = None) -> StudyConf
 def _dry_build(config: StudyConfig) -> None:
     """Build every part once so a bad parameter value fails now, naming its key, not mid-study."""
     rig = config.build_rig()
-    scenario = config.scenarios[0]
     for name in config.study.policies:
         config.make_policy(name, rig)
-    for name in config.study.estimators:
-        config.make_belief(scenario, name)
-    config.make_world(scenario, rig).close()
-    config.make_navigator(scenario)
+    for scenario in config.scenarios:
+        for name in config.study.estimators:
+            config.make_belief(scenario, name)
+        config.make_world(scenario, rig).close()
+        config.make_navigator(scenario)
     try:
         rig.mode_index(config.study.initial_mode)
     except ConfigError as exc:

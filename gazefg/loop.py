@@ -33,8 +33,9 @@ class StepRecord:
         control: the commanded (v, ω); decision: the policy's choice for the next step.
         odom_pose: dead-reckoned world pose from the odometry the belief was predicted with.
         true_pose, true_landmarks_robot, visited: ground truth where the world has it (else None).
-        t_estimate_ms, t_decide_ms: CPU time of update + predict, and of the decision (the
-            process's CPU time: on a shared machine wall time mostly measures the other users).
+        t_estimate_ms, t_decide_ms: CPU time of the estimator's work (update, reading the belief and
+            its entropy, predict), and of the decision (the process's CPU time: on a shared machine
+            wall time mostly measures the other users).
         info: the world's per-step diagnostics.
     """
 
@@ -82,7 +83,7 @@ def run_episode(
     odometry. ``on_step`` sees each record as soon as it exists (a log, a progress display).
     """
     world.reset(seed)
-    policy.reset(policy_rng(seed), initial_mode)
+    policy.reset(policy_rng(seed))
     mode = initial_mode
     truth = world.truth()
     odom_pose = np.array(truth.pose if truth is not None else np.zeros(3), dtype=float)
@@ -92,9 +93,9 @@ def run_episode(
         observations = world.observe(gaze)
         tic = time.process_time()
         belief.update(observations)
-        t_update = time.process_time() - tic
-        means, covs = belief.landmarks()
+        means, covs = belief.landmarks()  # inside the timing: estimators may defer work until read
         entropy = belief.entropy()
+        t_update = time.process_time() - tic
         control = navigator.control(belief)
         tic = time.process_time()
         decision = policy.choose(belief, control, navigator.current)

@@ -17,19 +17,30 @@ __all__ = [
     "transition_jacobians",
     "pose_step",
     "to_robot_frame",
-    "to_world_frame",
     "stereo",
     "stereo_jacobian",
     "bearing",
     "bearing_jacobian",
     "gaussian_entropy",
     "effective_control_cov",
+    "angle_residual",
+    "PAPER_CONTROL_COV",
 ]
+
+#: The paper's control noise Q = diag(σv², σω²) = diag(0.01, 0.01), (m/s)² and (rad/s)²; read-only,
+#: so it can serve as a default argument.
+PAPER_CONTROL_COV = np.diag([0.01, 0.01])
+PAPER_CONTROL_COV.setflags(write=False)
 
 
 def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
     """Wrap angles to [-π, π)."""
     return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def angle_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a − b`` for angles, wrapped to [-π, π) — the innovation of a bearing (filterpy's ``residual``)."""
+    return wrap_angle(np.subtract(a, b))
 
 
 def displacement(v: float, omega: float, dt: float) -> tuple[float, float, float]:
@@ -102,14 +113,6 @@ def to_robot_frame(points_world: np.ndarray, pose: np.ndarray) -> np.ndarray:
     c, s = np.cos(th), np.sin(th)
     d = np.asarray(points_world, dtype=float) - np.array([x, y])
     return np.stack((c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]), axis=-1)
-
-
-def to_world_frame(points_robot: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """Robot-frame points (..., 2) of a robot at world pose ``(x, y, θ)``, in the world frame."""
-    x, y, th = pose
-    c, s = np.cos(th), np.sin(th)
-    p = np.asarray(points_robot, dtype=float)
-    return np.stack((x + c * p[..., 0] - s * p[..., 1], y + s * p[..., 0] + c * p[..., 1]), axis=-1)
 
 
 def stereo(points: np.ndarray) -> np.ndarray:

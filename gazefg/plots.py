@@ -14,14 +14,22 @@ from scipy import stats  # noqa: E402
 
 from .report import Results  # noqa: E402
 
-__all__ = ["draw_all", "trajectories", "entropy", "modes", "confidence_ellipse"]
+__all__ = ["draw_all", "trajectories", "entropy", "modes", "confidence_ellipse", "save_figure"]
 
 _STYLE = {"active": ("tab:blue", "-"), "fixed": ("tab:orange", "--"), "random": ("tab:green", ":")}
 _LANDMARK_COLOURS = ("tab:red", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 
 
-def _style(policy: str, i: int) -> tuple[str, str]:
-    return _STYLE.get(policy, (f"C{i + 3}", "-."))
+_ESTIMATOR_LINES = ("-", "--", ":", "-.")
+
+
+def _style(results: Results, group: tuple[str, str, str], i: int) -> tuple[str, str]:
+    """Colour by policy; line style by policy too, or by estimator when a study compares several."""
+    colour, line = _STYLE.get(group[1], (f"C{i + 3}", "-."))
+    estimators = list(dict.fromkeys(g[2] for g in results.groups()))
+    if len(estimators) > 1:
+        line = _ESTIMATOR_LINES[estimators.index(group[2]) % len(_ESTIMATOR_LINES)]
+    return colour, line
 
 
 def confidence_ellipse(mean: np.ndarray, cov: np.ndarray, level: float = 0.5, **kwargs) -> Ellipse:
@@ -32,7 +40,8 @@ def confidence_ellipse(mean: np.ndarray, cov: np.ndarray, level: float = 0.5, **
     return Ellipse(tuple(mean), 2 * scale[1], 2 * scale[0], angle=angle_deg, **kwargs)
 
 
-def _save(fig, path: Path, pdf: bool) -> list[Path]:
+def save_figure(fig, path: Path, pdf: bool = False) -> list[Path]:
+    """Save ``fig`` as ``path``.png (and .pdf for the paper's figures), close it; the files written."""
     fig.savefig(path.with_suffix(".png"), dpi=120)
     written = [path.with_suffix(".png")]
     if pdf:
@@ -47,7 +56,7 @@ def trajectories(results: Results, scenario: str, folder: Path) -> list[Path]:
     sc = results.scenarios[scenario]
     fig, ax = plt.subplots(figsize=(6.4, 6.0))
     for i, group in enumerate(g for g in results.groups() if g[0] == scenario):
-        colour, line = _style(group[1], i)
+        colour, line = _style(results, group, i)
         for k, run in enumerate(results.runs_of(group)):
             label = f"{group[1]} ({group[2]})" if k == 0 else None
             ax.plot(run["true_x"], run["true_y"], line, color=colour, lw=0.8, alpha=0.5, label=label)
@@ -64,7 +73,7 @@ def trajectories(results: Results, scenario: str, folder: Path) -> list[Path]:
     ax.set_title(f"{scenario}: true trajectories ({n} runs per policy), priors with 50 % ellipses")
     ax.legend(fontsize=7, loc="best")
     ax.grid(alpha=0.3)
-    return _save(fig, folder / f"trajectories_{scenario}", pdf=True)
+    return save_figure(fig, folder / f"trajectories_{scenario}", pdf=True)
 
 
 def entropy(results: Results, scenario: str, folder: Path) -> list[Path]:
@@ -80,7 +89,7 @@ def entropy(results: Results, scenario: str, folder: Path) -> list[Path]:
         else:
             half = np.zeros_like(mean)
         t = runs[0]["t"] * dt
-        colour, line = _style(group[1], i)
+        colour, line = _style(results, group, i)
         ax.plot(t, mean, line, color=colour, label=f"{group[1]} ({group[2]}), mean of {len(runs)}")
         ax.fill_between(t, mean - half, mean + half, color=colour, alpha=0.2, lw=0)
     ax.set_xlabel("time [s]")
@@ -88,7 +97,7 @@ def entropy(results: Results, scenario: str, folder: Path) -> list[Path]:
     ax.set_title(f"{scenario}: belief entropy, mean and 95 % CI over runs")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    return _save(fig, folder / f"entropy_{scenario}", pdf=True)
+    return save_figure(fig, folder / f"entropy_{scenario}", pdf=True)
 
 
 def modes(results: Results, scenario: str, folder: Path, run: int = 0) -> list[Path]:
@@ -123,7 +132,7 @@ def modes(results: Results, scenario: str, folder: Path, run: int = 0) -> list[P
         twin.set_ylabel("differential entropy [nats]", color="tab:red")
         ax.set_title(f"{scenario}: camera mode over time, {group[1]} ({group[2]}) run {run}")
         ax.legend(fontsize=7, loc="upper right")
-        written += _save(fig, folder / f"modes_{scenario}_{group[1]}_{group[2]}", pdf=True)
+        written += save_figure(fig, folder / f"modes_{scenario}_{group[1]}_{group[2]}", pdf=True)
     return written
 
 

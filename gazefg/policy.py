@@ -44,8 +44,8 @@ class Decision:
 class Policy(Protocol):
     """Chooses the gaze mode for the next step."""
 
-    def reset(self, rng: np.random.Generator, initial_mode: str) -> None:
-        """Start an episode: the policy's randomness and the mode the cameras start in."""
+    def reset(self, rng: np.random.Generator) -> None:
+        """Start an episode with the policy's own random generator."""
 
     def choose(self, belief: Belief, control: Control, current: int) -> Decision:
         """The mode for the step about to be driven with ``control``; ``current`` is the index of the
@@ -58,8 +58,7 @@ class _PolicyBase:
         self.previous: str | None = None
         self.rng = np.random.default_rng(0)
 
-    def reset(self, rng: np.random.Generator, initial_mode: str) -> None:
-        self.rig.mode_index(initial_mode)
+    def reset(self, rng: np.random.Generator) -> None:
         self.rng = rng
         self.previous = None  # the first decision pays no switching cost (the paper's g at t = 0)
 

@@ -64,7 +64,8 @@ def load_results(out: str | Path) -> Results:
         raise StudyError(f"{out} holds no study results ({META_FILE} not found)")
     meta = json.loads(meta_file.read_text())
     scenarios = {d["name"]: scenario_from_dict(d) for d in meta["config"]["scenario_data"]}
-    summary = read_csv(out / "summary.csv") if (out / "summary.csv").stat().st_size else []
+    summary_file = out / "summary.csv"
+    summary = read_csv(summary_file) if summary_file.is_file() and summary_file.stat().st_size else []
     by_run: dict[tuple[str, str, str, int], dict[str, list[str]]] = defaultdict(lambda: defaultdict(list))
     if (out / "steps.csv").is_file() and (out / "steps.csv").stat().st_size:
         for row in read_csv(out / "steps.csv"):
@@ -81,9 +82,9 @@ def group_table(results: Results) -> list[dict[str, Any]]:
     for group in results.groups():
         runs = [r for r in results.summary if (r["scenario"], r["policy"], r["estimator"]) == group]
         n_landmarks = results.scenarios[group[0]].n_landmarks
-        visited = np.array([int(r["visited"]) for r in runs])
+        visited = np.array([float(r["visited"] or "nan") for r in runs])  # empty: no ground truth
         all_four = np.array([r["visited_all"] == "true" for r in runs])
-        entropy = np.array([float(r["final_entropy"]) for r in runs])
+        entropy = np.array([float(r["final_entropy"] or "nan") for r in runs])
         row: dict[str, Any] = {
             "scenario": group[0], "policy": group[1], "estimator": group[2], "runs": len(runs),
             "visited_all": int(all_four.sum()), "visited_all_pct": 100.0 * all_four.mean(),

@@ -7,7 +7,9 @@ for both. Angles are radians inside; the config's ``*_deg`` fields are converted
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from itertools import combinations
 
 import numpy as np
@@ -59,7 +61,7 @@ class Rig:
     """
 
     cameras: tuple[Camera, ...]
-    modes: dict[str, tuple[float, ...]]
+    modes: Mapping[str, tuple[float, ...]]
     stereo_cov: np.ndarray = field(default_factory=lambda: np.diag([0.01, 0.02]))
     bearing_var: float = 0.05
 
@@ -74,7 +76,18 @@ class Rig:
                     f"mode {name!r} gives {len(gaze)} gaze angles for {len(self.cameras)} cameras",
                     key=f"rig.gaze_deg.{name}",
                 )
-        object.__setattr__(self, "stereo_cov", np.asarray(self.stereo_cov, dtype=float).reshape(2, 2))
+        for c in self.cameras:
+            if not (0 < c.fov_rad <= 2 * np.pi and c.range_m > 0):
+                raise ConfigError(f"camera {c.name!r}: the angle of view must be in (0, 2π] rad and the range "
+                                  f"> 0 m, got {c.fov_rad} rad and {c.range_m} m", key="rig")
+        stereo_cov = np.array(self.stereo_cov, dtype=float).reshape(2, 2)
+        if not np.allclose(stereo_cov, stereo_cov.T) or np.linalg.eigvalsh(stereo_cov)[0] <= 0:
+            raise ConfigError(f"must be symmetric positive definite, got {stereo_cov.tolist()}", key="rig.stereo_var")
+        if not self.bearing_var > 0:
+            raise ConfigError(f"must be > 0, got {self.bearing_var}", key="rig.bearing_var")
+        stereo_cov.setflags(write=False)  # derived constants below assume the rig never changes
+        object.__setattr__(self, "stereo_cov", stereo_cov)
+        object.__setattr__(self, "modes", MappingProxyType({m: tuple(float(a) for a in g) for m, g in self.modes.items()}))
         object.__setattr__(self, "_names", tuple(self.modes))
         object.__setattr__(self, "_gazes", np.array([self.modes[m] for m in self.modes], dtype=float))
         # Cones are tested as d·u_gaze ≥ ‖d‖·cos(α/2): the same as |wrap(atan2(d) − gaze)| ≤ α/2 for
@@ -161,12 +174,6 @@ class Rig:
         if len(idx) == 1:
             return [("bearing", idx)]
         return []
-
-    @staticmethod
-    def stereo_pairs(n_seen: np.ndarray) -> np.ndarray:
-        """Number of stereo observations for ``n_seen`` cameras containing a point: C(k, 2) for k ≥ 2."""
-        n_seen = np.asarray(n_seen)
-        return np.where(n_seen >= 2, n_seen * (n_seen - 1) // 2, 0)
 
     @property
     def camera_offsets(self) -> np.ndarray:

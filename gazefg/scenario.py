@@ -13,6 +13,7 @@ A scenario file is TOML (see README, "Scenario files")::
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,8 +98,9 @@ def scenario_from_dict(data: dict, file: str | None = None) -> Scenario:
     """Build a :class:`Scenario` from parsed TOML (see the module docstring for the format)."""
     _check_keys(data, ("name", "start", "landmark"), file, "")
     name = data.get("name")
-    if not isinstance(name, str) or not name:
-        raise ConfigError("must be a non-empty string", file=file, key="name")
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+        raise ConfigError(f"must be a name of letters, digits, '-', '_' and '.' (it names output files), "
+                          f"got {name!r}", file=file, key="name")
     start = data.get("start", {})
     if not isinstance(start, dict):
         raise ConfigError("must be a table {x, y, heading_deg}", file=file, key="start")

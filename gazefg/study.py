@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from .config import StudyConfig
-from .errors import StudyError
+from .errors import GazefgError, StudyError
 from .files import csv_text, read_csv, write_atomic
 from .loop import StepRecord, run_episode
 from .registry import Registry
@@ -44,6 +44,10 @@ class RunSpec:
     estimator: str
     run: int
     seed: int
+
+    def __post_init__(self) -> None:
+        if self.seed < 0:
+            raise StudyError(f"a run's seed must be >= 0, got {self.seed}")
 
     @property
     def key(self) -> str:
@@ -71,6 +75,8 @@ def plan_runs(config: StudyConfig, runs: int | None = None, seed: int | None = N
     if n < 1:
         raise StudyError(f"--runs must be >= 1, got {n}")
     base = config.study.seed if seed is None else seed
+    if base < 0:
+        raise StudyError(f"--seed must be >= 0, got {base}")
     return [
         RunSpec(s.name, p, e, r, run_seed(base, r))
         for s in config.scenarios
@@ -87,7 +93,7 @@ def run_one(config: StudyConfig, spec: RunSpec, on_step: Callable[[StepRecord], 
     rig = config.build_rig()
     world = config.make_world(scenario, rig)
     try:
-        records = run_episode(
+        records, final = run_episode(
             world,
             config.make_belief(scenario, spec.estimator),
             config.make_policy(spec.policy, rig),
@@ -98,11 +104,13 @@ def run_one(config: StudyConfig, spec: RunSpec, on_step: Callable[[StepRecord], 
             dt=config.study.dt,
             initial_mode=config.study.initial_mode,
             on_step=on_step,
-        )
+        ), world.truth()
+    except GazefgError as exc:
+        raise StudyError(f"run {spec.key} (seed {spec.seed}) failed: {exc}") from exc
     finally:
         world.close()
     steps = [step_row(config.study.name, spec, r, rig.mode_names) for r in records]
-    return RunResult(spec, summary_row(spec, records, scenario), steps)
+    return RunResult(spec, summary_row(spec, records, scenario, None if final is None else final.visited), steps)
 
 
 def _f(x: float) -> float | str:
@@ -141,17 +149,19 @@ def step_row(study: str, spec: RunSpec, r: StepRecord, mode_names: tuple[str, ..
     return row
 
 
-def summary_row(spec: RunSpec, records: list[StepRecord], scenario: Scenario) -> dict[str, Any]:
-    """One row of ``summary.csv``: visits, first sightings (step, empty if never), final entropy."""
+def summary_row(spec: RunSpec, records: list[StepRecord], scenario: Scenario,
+                visited: np.ndarray | None) -> dict[str, Any]:
+    """One row of ``summary.csv``: visits (at the end of the run; empty without ground truth), first
+    sightings (step, empty if never), final entropy."""
     n = scenario.n_landmarks
-    visited = records[-1].visited if records and records[-1].visited is not None else np.zeros(n, bool)
     first_seen = {}
     for r in records:
         for j in r.seen:
             first_seen.setdefault(j, r.t)
     row: dict[str, Any] = {"scenario": spec.scenario, "policy": spec.policy, "estimator": spec.estimator,
-                           "run": spec.run, "seed": spec.seed, "visited": int(visited.sum()),
-                           "visited_all": str(bool(visited.all())).lower()}
+                           "run": spec.run, "seed": spec.seed,
+                           "visited": "" if visited is None else int(visited.sum()),
+                           "visited_all": "" if visited is None else str(bool(visited.all())).lower()}
     row.update({f"first_seen_{j + 1}": first_seen.get(j, "") for j in range(n)})
     row["final_entropy"] = _f(records[-1].entropy) if records else ""
     row["steps"] = len(records)
@@ -169,6 +179,9 @@ class InlineExecutor:
         for item in items:
             yield fn(item)
 
+    def finished(self) -> Iterator:
+        return iter(())
+
     def shutdown(self) -> None:
         pass
 
@@ -177,15 +190,27 @@ class ProcessExecutor:
     """A local process pool (default: one worker per core); yields results as runs finish."""
 
     def __init__(self, jobs: int | None = None):
+        if jobs is not None and jobs < 1:
+            raise StudyError(f"--jobs must be >= 1, got {jobs}")
         self.jobs = jobs or os.cpu_count() or 1
         self._pool: ProcessPoolExecutor | None = None
+        self._unseen: set = set()
 
     def imap(self, fn: Callable, items: Iterable) -> Iterator:
         self._pool = ProcessPoolExecutor(max_workers=self.jobs)
         pending = {self._pool.submit(fn, item) for item in items}
+        self._unseen = set(pending)
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
+                self._unseen.discard(future)
+                yield future.result()
+
+    def finished(self) -> Iterator:
+        """Results of runs that completed but were not handed out yet (after an interruption)."""
+        for future in list(self._unseen):
+            if future.done() and not future.cancelled() and future.exception() is None:
+                self._unseen.discard(future)
                 yield future.result()
 
     def shutdown(self) -> None:
@@ -193,7 +218,8 @@ class ProcessExecutor:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
 
-#: name → "module:Class"; an executor takes ``jobs`` and offers ``imap(fn, items)`` and ``shutdown()``.
+#: name → "module:Class"; an executor takes ``jobs`` and offers ``imap(fn, items)`` (results as runs
+#: finish), ``finished()`` (results completed but not yet handed out) and ``shutdown()``.
 EXECUTORS = Registry(
     "executor",
     {
@@ -234,9 +260,17 @@ def assemble(out: str | Path) -> list[dict[str, Any]]:
     return summaries
 
 
+#: what a study writes into its output directory besides study.json (and all --overwrite removes)
+_OUTPUTS = (RUNS_DIR, "summary.csv", "steps.csv", "figures", "tables")
+
+
 def _prepare(out: Path, config: StudyConfig, plan: list[RunSpec], resume: bool, overwrite: bool) -> set[str]:
     meta = {"config": config.to_dict(), "config_path": config.path, "plan": [asdict(s) for s in plan]}
     meta_file = out / META_FILE
+    ours = [name for name in _OUTPUTS if (out / name).exists()]
+    if ours and not meta_file.exists():
+        raise StudyError(f"{out} holds {', '.join(ours)} but no {META_FILE}: it is not a gazefg study; "
+                         f"choose another --out")
     if meta_file.exists() and not overwrite:
         old = json.loads(meta_file.read_text())
         if not resume:
@@ -246,8 +280,8 @@ def _prepare(out: Path, config: StudyConfig, plan: list[RunSpec], resume: bool, 
             )
         if old.get("config") != json.loads(json.dumps(meta["config"])) or old.get("plan") != meta["plan"]:
             raise StudyError(f"{out} holds a study with another config, seed or run count; --resume needs the same")
-    elif overwrite and out.exists():
-        for name in (RUNS_DIR, META_FILE, "summary.csv", "steps.csv", "figures", "tables"):
+    elif overwrite and meta_file.exists():
+        for name in (*_OUTPUTS, META_FILE):
             target = out / name
             if target.is_dir():
                 shutil.rmtree(target)
@@ -280,15 +314,17 @@ def run_study(
     """
     out = Path(out)
     plan = plan_runs(config, runs, seed) if specs is None else list(specs)
+    pool = EXECUTORS.make(executor, jobs=jobs, **({} if scheduler is None else {"scheduler": scheduler}))
     done = _prepare(out, config, plan, resume, overwrite)
     todo = [spec for spec in plan if spec.key not in done]
-    pool = EXECUTORS.make(executor, jobs=jobs, **({} if scheduler is None else {"scheduler": scheduler}))
     bar = _Bar(progress, len(plan), len(plan) - len(todo))
     try:
         for result in pool.imap(functools.partial(run_one, config), todo):
             _save_run(out, result)
             bar.advance()
     except BaseException:
+        for result in pool.finished():  # runs that completed while the last one was being written
+            _save_run(out, result)
         assemble(out)  # whatever finished stays readable in the combined tables
         raise
     finally:

@@ -15,12 +15,12 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from .belief import Belief
 from .errors import EstimatorError
-from .models import bearing, bearing_jacobian, wrap_angle
+from .models import angle_residual, bearing, bearing_jacobian
 from .rig import Rig
 from .types import Control, Observation
 from .world import Truth, World
 
-__all__ = ["reference_kl_samples", "check_estimator", "check_world"]
+__all__ = ["reference_kl_samples", "check_estimator", "check_policy", "check_world"]
 
 
 def _kl(mean_q, cov_q, mean_p, cov_p) -> float:
@@ -66,7 +66,7 @@ def reference_kl_samples(means: np.ndarray, covs: np.ndarray, rig: Rig, samples:
                     o = rig.camera_offsets[cams[0]]
                     z = np.array([bearing(x, o) + np.sqrt(rig.bearing_var) * bearing_noise[l, k, m]])
                     kf.update(z, lambda s: bearing_jacobian(s, o), lambda s: np.atleast_1d(bearing(s, o)),
-                              R=np.array([[rig.bearing_var]]), residual=lambda a, b: wrap_angle(a - b))
+                              R=np.array([[rig.bearing_var]]), residual=angle_residual)
                 out[l, k, m] = _kl(kf.x, kf.P, means[l], covs[l])
     return out
 
@@ -105,8 +105,15 @@ def check_estimator(make: Callable[[np.ndarray, np.ndarray], Belief], rig: Rig |
 
     twin = belief.copy()
     twin.update([])
-    if not all(np.allclose(a, b) for a, b in zip(twin.landmarks(), belief.landmarks())):
+    if not all(np.array_equal(a, b) for a, b in zip(twin.landmarks(), belief.landmarks())):
         _fail("update([])", "an empty update changed the belief")
+
+    original = make(means, covs)
+    kept = original.copy()
+    original.predict(Control(0.2, -0.3), 1.0)
+    original.update([Observation(1, "stereo", np.array([2.8, 1.2]), np.diag([0.01, 0.02]), (0, 1))])
+    if not all(np.allclose(a, b, atol=1e-9) for a, b in zip(kept.landmarks(), (means, covs))):
+        _fail("copy()", "changing the original changed its copy")
 
     before = [x.copy() for x in belief.landmarks()]
     twin.predict(Control(0.1, 0.1), 1.0)
@@ -140,6 +147,36 @@ def check_estimator(make: Callable[[np.ndarray, np.ndarray], Belief], rig: Rig |
         pass
     else:
         _fail("update()", "an observation of an unknown landmark was accepted silently")
+
+
+def check_policy(make: Callable[[], "Policy"], rig: Rig | None = None) -> None:
+    """Check that ``make()`` builds a conforming :class:`~gazefg.policy.Policy`: seeded determinism,
+    a mode of the rig, reward terms of the right shape when it reports them, and the belief untouched."""
+    from .estimators import make_estimator
+    from .policy import Decision, Policy
+
+    rig = rig or Rig.paper()
+    means = np.array([[1.5, 1.2], [2.0, -0.5]])
+    belief = make_estimator("ekf", means, np.array([np.eye(2) * 0.3, np.eye(2) * 0.5]))
+    before = [x.copy() for x in belief.landmarks()]
+
+    def decisions(seed: int) -> list[Decision]:
+        policy = make()
+        if not isinstance(policy, Policy):
+            _fail("protocol", f"{type(policy).__name__} does not implement gazefg.policy.Policy")
+        policy.reset(np.random.default_rng(seed))
+        return [policy.choose(belief, Control(0.1, 0.1 * t), t % 2) for t in range(6)]
+
+    first = decisions(5)
+    for d in first:
+        if not isinstance(d, Decision) or d.mode not in rig.mode_names:
+            _fail("choose()", f"returned {d!r}, not a Decision naming one of {rig.mode_names}")
+        if len(d.scores) not in (0, len(rig.mode_names)) or len(d.scores) != len(d.gain_current):
+            _fail("choose()", "reward terms must cover every mode or be absent")
+    if [d.mode for d in first] != [d.mode for d in decisions(5)]:
+        _fail("reset(rng)", "the same generator seed gave different choices")
+    if not all(np.array_equal(a, b) for a, b in zip(belief.landmarks(), before)):
+        _fail("choose()", "choosing changed the belief")
 
 
 def check_world(make: Callable[[], World], rig: Rig, steps: int = 5) -> None:

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from gazefg.estimators import ESTIMATORS, make_estimator
+from gazefg.policy import POLICIES, make_policy
 from gazefg.sim import WORLDS
-from gazefg.testing import check_estimator, check_world
+from gazefg.testing import check_estimator, check_policy, check_world
 
 #: small, fast parameters for worlds whose defaults are expensive
 WORLD_TEST_PARAMS: dict[str, dict] = {"bullet": {"resolution": [160, 120], "distractors": 2}}
@@ -14,6 +15,11 @@ WORLD_TEST_PARAMS: dict[str, dict] = {"bullet": {"resolution": [160, 120], "dist
 @pytest.mark.parametrize("name", ESTIMATORS.names())
 def test_estimator_conforms(name):
     check_estimator(lambda m, c: make_estimator(name, m, c, control_cov=np.diag([0.01, 0.01])))
+
+
+@pytest.mark.parametrize("name", POLICIES.names())
+def test_policy_conforms(name, rig):
+    check_policy(lambda: make_policy(name, rig), rig)
 
 
 @pytest.mark.parametrize("name", WORLDS.names())
@@ -28,13 +34,18 @@ def test_protocol_signatures_match_implementations():
     import inspect
 
     from gazefg.belief import Belief
+    from gazefg.policy import Policy
     from gazefg.world import World
 
-    for protocol, registry in ((Belief, ESTIMATORS), (World, WORLDS)):
+    methods = {
+        Belief: ("predict", "update", "landmarks", "entropy", "information_gain", "information_gains", "copy"),
+        World: ("reset", "observe", "apply", "truth", "step_info", "close"),
+        Policy: ("reset", "choose"),
+    }
+    for protocol, registry in ((Belief, ESTIMATORS), (World, WORLDS), (Policy, POLICIES)):
         for name in registry.names():
             cls = registry.cls(name)
-            for method in ("predict", "update", "landmarks", "entropy", "information_gain", "information_gains",
-                           "copy") if protocol is Belief else ("reset", "observe", "apply", "truth", "step_info", "close"):
+            for method in methods[protocol]:
                 want = list(inspect.signature(getattr(protocol, method)).parameters)
                 got = list(inspect.signature(getattr(cls, method)).parameters)
                 assert got == want, f"{name}.{method}{got} differs from {protocol.__name__}.{method}{want}"

@@ -72,9 +72,12 @@ def test_visits_count_passes_between_samples():
     np.testing.assert_array_equal(tracker.visited, [True, False])
 
 
-def test_truth_step_from_pose_model(paper_config, rig):
-    w = world(paper_config, rig)
+def test_without_control_noise_the_truth_follows_the_motion_model(paper_config, rig):
+    w = WORLDS.make("kinematic", paper_config.scenarios[0], rig=rig, control_cov=np.zeros((2, 2)), dt=1.0)
     w.reset(3)
-    start = w.truth().pose
-    w.apply(Control(0.0, 0.0), rig.gaze("a"))
-    np.testing.assert_array_equal(w.truth().pose, pose_step(start, 0.0, 0.0, 1.0))
+    pose = w.truth().pose
+    for u in (Control(0.1, 0.3), Control(0.2, -0.5), Control(0.05, 0.0)):
+        odometry = w.apply(u, rig.gaze("a"))
+        pose = pose_step(pose, u.v, u.omega, 1.0)
+        assert odometry == u  # the commanded control is the odometry, as in the paper's simulation
+        np.testing.assert_allclose(w.truth().pose, pose, atol=1e-12)

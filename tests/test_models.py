@@ -53,10 +53,10 @@ def test_transition_agrees_with_the_world_frame_pose_step(v, omega):
     np.testing.assert_allclose(models.transition(before, v, omega, 1.0), after, atol=1e-12)
 
 
-def test_frames_round_trip_and_wrap():
-    pose = np.array([0.5, 0.2, -2.5])
-    p = np.array([[1.0, 2.0], [-3.0, 0.1]])
-    np.testing.assert_allclose(models.to_world_frame(models.to_robot_frame(p, pose), pose), p, atol=1e-12)
+def test_robot_frame_and_wrap():
+    # A robot at (1, 1) facing +y sees the world point (1, 3) 2 m ahead and (0, 1) 1 m to its left.
+    got = models.to_robot_frame(np.array([[1.0, 3.0], [0.0, 1.0]]), np.array([1.0, 1.0, np.pi / 2]))
+    np.testing.assert_allclose(got, [[2.0, 0.0], [0.0, 1.0]], atol=1e-12)
     np.testing.assert_allclose(models.wrap_angle(np.array([np.pi + 0.1, -np.pi - 0.1, 0.2])), [-np.pi + 0.1, np.pi - 0.1, 0.2])
 
 

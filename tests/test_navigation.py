@@ -55,3 +55,22 @@ def test_bad_gains():
         Navigator(1, speed=0.0)
     with pytest.raises(ConfigError, match="kd: must be a finite number >= 0"):
         Navigator(1, kd=-1.0)
+
+
+def test_integral_and_derivative_terms_and_their_reset_on_a_switch():
+    """A constant offset: the integral term grows the turn each step; a changing one adds the rate.
+    Both restart when the navigator switches to the next landmark."""
+    target = np.array([3.0, -0.3])
+    nav = Navigator(2, kp=0.0, ki=0.1, kd=0.0, omega_max=10.0)
+    e = nav.cross_track_error(np.zeros(2), target)
+    assert e > 0.02  # the look-ahead point is left of the path: steer right
+    turns = [nav.control(belief_at(target, (6.0, 0.0))).omega for _ in range(3)]
+    np.testing.assert_allclose(turns, [-0.1 * e, -0.2 * e, -0.3 * e])
+    nav.control(belief_at((0.1, 0.0), (3.0, 0.5)))  # landmark 1 reached: now heading to landmark 2
+    assert nav.current == 1
+    e2 = nav.cross_track_error(np.array([0.1, 0.0]), np.array([3.0, 0.5]))
+    assert nav.control(belief_at((0.1, 0.0), (3.0, 0.5))).omega == pytest.approx(-0.1 * 2 * e2)  # restarted
+    nav = Navigator(2, kp=0.0, ki=0.0, kd=1.0, omega_max=10.0)
+    assert nav.control(belief_at(target, (6.0, 0.0))).omega == 0.0  # no rate on the first step
+    e3 = nav.cross_track_error(np.zeros(2), np.array([3.0, 0.4]))
+    assert nav.control(belief_at((3.0, 0.4), (6.0, 0.0))).omega == pytest.approx(-(e3 - e))

@@ -20,7 +20,7 @@ def polar(r, deg):
 @pytest.mark.parametrize("seed", range(5))
 def test_uncertain_landmark_on_the_left_gets_a_left_camera(rig, seed):
     policy = make_policy("active", rig)
-    policy.reset(np.random.default_rng(seed), "a")
+    policy.reset(np.random.default_rng(seed))
     decision = policy.choose(belief_at(polar(1.5, 50)), Control(0.0, 0.0), 0)
     assert np.rad2deg(rig.gaze(decision.mode)[0]) == pytest.approx(40)  # the left camera looks left
     assert decision.scores[rig.mode_index(decision.mode)] == decision.scores.max()
@@ -29,7 +29,7 @@ def test_uncertain_landmark_on_the_left_gets_a_left_camera(rig, seed):
 @pytest.mark.parametrize("seed", range(5))
 def test_uncertain_landmark_on_the_right_gets_a_right_camera(rig, seed):
     policy = make_policy("active", rig)
-    policy.reset(np.random.default_rng(seed), "a")
+    policy.reset(np.random.default_rng(seed))
     decision = policy.choose(belief_at(polar(1.5, -50)), Control(0.0, 0.0), 0)
     assert np.rad2deg(rig.gaze(decision.mode)[2]) == pytest.approx(-40)
 
@@ -38,7 +38,7 @@ def test_ties_are_broken_deterministically(rig):
     """Nothing can be seen: every gain is 0. The first decision pays no switching cost, so all modes
     tie and the earliest wins; afterwards staying in the current mode is the only free choice."""
     policy = make_policy("active", rig)
-    policy.reset(np.random.default_rng(0), "a")
+    policy.reset(np.random.default_rng(0))
     behind = belief_at((-3.0, 0.0), var=0.01)
     first = policy.choose(behind, Control(0.0, 0.0), 0)
     assert first.mode == "a" and np.all(first.scores == 0)
@@ -48,7 +48,7 @@ def test_ties_are_broken_deterministically(rig):
 
 def test_scoring_leaves_the_live_belief_alone(rig):
     policy = make_policy("active", rig)
-    policy.reset(np.random.default_rng(0), "a")
+    policy.reset(np.random.default_rng(0))
     b = belief_at((2.0, 0.2), (3.0, 1.5))
     before = [x.copy() for x in b.landmarks()]
     policy.choose(b, Control(0.1, 0.2), 0)
@@ -58,7 +58,7 @@ def test_scoring_leaves_the_live_belief_alone(rig):
 
 def test_next_landmark_term_and_last_landmark(rig):
     policy = make_policy("active", rig, samples=50)
-    policy.reset(np.random.default_rng(0), "a")
+    policy.reset(np.random.default_rng(0))
     b = belief_at((2.0, 0.0), polar(1.5, 45))
     d = policy.choose(b, Control(0.0, 0.0), 0)
     assert d.gain_next.max() > 0
@@ -68,12 +68,12 @@ def test_next_landmark_term_and_last_landmark(rig):
 
 def test_fixed_and_random_policies(rig):
     fixed = make_policy("fixed", rig, mode="c")
-    fixed.reset(np.random.default_rng(0), "a")
+    fixed.reset(np.random.default_rng(0))
     assert {fixed.choose(None, Control(0.1, 0.0), 0).mode for _ in range(5)} == {"c"}
     rand = make_policy("random", rig)
-    rand.reset(np.random.default_rng(1), "a")
+    rand.reset(np.random.default_rng(1))
     picks = [rand.choose(None, Control(0.1, 0.0), 0).mode for _ in range(300)]
-    rand.reset(np.random.default_rng(1), "a")
+    rand.reset(np.random.default_rng(1))
     assert picks == [rand.choose(None, Control(0.1, 0.0), 0).mode for _ in range(300)]
     counts = np.array([picks.count(m) for m in rig.mode_names])
     assert counts.min() > 25  # uniform: 50 expected each
@@ -86,3 +86,16 @@ def test_bad_policy_parameters(rig):
         make_policy("fixed", rig, mode="z")
     with pytest.raises(ConfigError, match="unknown policy 'activ'.*did you mean 'active'"):
         make_policy("activ", rig)
+
+
+def test_modes_are_scored_on_the_belief_predicted_with_the_coming_control(rig):
+    """A landmark 70° left is outside every cone; a left turn of 0.3 rad brings it into the left one."""
+    policy = make_policy("active", rig, samples=50)
+    b = belief_at(polar(1.5, 70), var=0.001)
+    policy.reset(np.random.default_rng(0))
+    still = policy.choose(b, Control(0.0, 0.0), 0)
+    policy.reset(np.random.default_rng(0))
+    turning = policy.choose(b, Control(0.0, 0.3), 0)
+    np.testing.assert_array_equal(still.gain_current, 0.0)
+    assert turning.gain_current[rig.mode_index("d")] > 0.3
+    assert np.rad2deg(rig.gaze(turning.mode)[0]) == pytest.approx(40)

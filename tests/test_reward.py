@@ -3,7 +3,6 @@ form of the linear-Gaussian case, and the total reward."""
 
 import numpy as np
 import pytest
-from filterpy.kalman import KalmanFilter
 from scipy.stats import multivariate_normal
 
 from gazefg import Rig
@@ -35,23 +34,15 @@ def test_closed_form_information_update_kl_matches_the_general_path():
     np.testing.assert_allclose(got[:, 0, 0], 0.0, atol=1e-12)  # no information: no divergence
 
 
-def test_linear_update_matches_filterpy_kalman_filter():
-    kf = KalmanFilter(dim_x=2, dim_z=1)
-    kf.x, kf.P = np.array([1.0, 2.0]), SPD[0].copy()
-    H, R = np.array([[0.3, -0.7]]), np.array([[0.05]])
-    kf.update(np.array([0.4]), R=R, H=H)
-    K, post = gaussian.linear_update(SPD[0], H, R)
-    np.testing.assert_allclose(post, kf.P, atol=1e-12)
-    np.testing.assert_allclose(np.array([1.0, 2.0]) + K @ (np.array([0.4]) - H @ [1.0, 2.0]), kf.x, atol=1e-12)
-
-
 def test_kl_divergence_against_monte_carlo():
     mq, cq, mp, cp = np.array([0.2, -0.1]), SPD[1], np.array([0.0, 0.3]), SPD[0]
     x = np.random.default_rng(2).multivariate_normal(mq, cq, size=400_000)
     log_ratio = multivariate_normal(mq, cq).logpdf(x) - multivariate_normal(mp, cp).logpdf(x)
     se = log_ratio.std() / np.sqrt(len(x))
-    assert gaussian.kl_divergence(mq, cq, mp, cp) == pytest.approx(log_ratio.mean(), abs=5 * se)
-    assert gaussian.kl_divergence(mp, cp, mp, cp) == pytest.approx(0.0, abs=1e-12)
+    const, p_inv = gaussian.kl_shift_terms(cq, cp)
+    assert gaussian.kl_of_shift(const, p_inv, mq - mp) == pytest.approx(log_ratio.mean(), abs=5 * se)
+    same, p_inv = gaussian.kl_shift_terms(cp, cp)
+    assert gaussian.kl_of_shift(same, p_inv, np.zeros(2)) == pytest.approx(0.0, abs=1e-12)
 
 
 @pytest.mark.parametrize(

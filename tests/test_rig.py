@@ -58,7 +58,6 @@ def test_observation_rule():
     assert Rig.observation_plan(np.array([False, True, True])) == [("stereo", (1, 2))]
     assert Rig.observation_plan(np.array([False, False, True])) == [("bearing", (2,))]
     assert Rig.observation_plan(np.array([False, False, False])) == []
-    np.testing.assert_array_equal(Rig.stereo_pairs(np.array([0, 1, 2, 3])), [0, 0, 1, 3])
 
 
 def test_observe_noise_statistics(rig):

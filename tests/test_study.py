@@ -138,3 +138,71 @@ def test_group_table_counts(paper_config, tmp_path):
     summary = read_csv(tmp_path / "summary.csv")
     expected = np.mean([int(r["visited"]) for r in summary if r["scenario"] == "prior-off" and r["policy"] == "fixed"])
     assert rows[1]["visited_mean"] == pytest.approx(expected)
+
+
+def test_overwrite_replaces_only_a_study_and_foreign_folders_are_refused(paper_config, tmp_path):
+    small(paper_config, tmp_path)
+    (tmp_path / "notes.txt").write_text("mine")
+    old = (tmp_path / "study.json").read_text()
+    rows = run_study(paper_config, tmp_path, runs=1, executor="inline", progress=False, overwrite=True)
+    assert len(rows) == 4 and (tmp_path / "notes.txt").read_text() == "mine"
+    assert (tmp_path / "study.json").read_text() != old
+    assert not (tmp_path / "runs" / "prior-off__active__ekf__001.json").exists()
+    foreign = tmp_path / "foreign"
+    (foreign / "figures").mkdir(parents=True)
+    (foreign / "figures" / "paper.png").write_text("someone's figure")
+    with pytest.raises(StudyError, match="not a gazefg study"):
+        run_study(paper_config, foreign, runs=1, executor="inline", progress=False, overwrite=True)
+    assert (foreign / "figures" / "paper.png").exists()
+
+
+def test_plot_reads_a_study_stopped_before_its_first_run(paper_config, tmp_path, monkeypatch):
+    import gazefg.study as study
+
+    def stop(config, spec, on_step=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(study, "run_one", stop)
+    with pytest.raises(KeyboardInterrupt):
+        small(paper_config, tmp_path)
+    results = load_results(tmp_path)
+    assert results.summary == [] and group_table(results) == []
+
+
+def test_a_failing_run_is_named(paper_config, tmp_path, monkeypatch):
+    import gazefg.study as study
+    from gazefg.errors import EstimatorError
+
+    real = study.run_episode
+
+    def broken(*args, **kwargs):
+        raise EstimatorError("EKF of landmark 2 became non-finite")
+
+    monkeypatch.setattr(study, "run_episode", broken)
+    with pytest.raises(StudyError, match=r"run prior-off__active__ekf__000 \(seed \d+\) failed: EKF of landmark 2"):
+        small(paper_config, tmp_path)
+    monkeypatch.setattr(study, "run_episode", real)
+
+
+def test_process_pool_hands_over_runs_finished_during_an_interruption():
+    from gazefg.study import ProcessExecutor
+
+    pool = ProcessExecutor(jobs=2)
+    results = pool.imap(abs, [-1, -2, -3, -4])
+    first = next(results)
+    import time
+
+    time.sleep(1.0)  # the other three finish meanwhile; the consumer "is interrupted" here
+    rest = sorted(pool.finished())
+    pool.shutdown()
+    assert sorted([first, *rest]) == [1, 2, 3, 4]
+    with pytest.raises(StudyError, match="--jobs must be >= 1"):
+        ProcessExecutor(jobs=0)
+
+
+def test_bad_seeds_are_one_line_errors(paper_config, tmp_path):
+    with pytest.raises(StudyError, match="--seed must be >= 0"):
+        run_study(paper_config, tmp_path, runs=1, seed=-1, executor="inline", progress=False)
+    assert not (tmp_path / "study.json").exists()
+    with pytest.raises(StudyError, match="seed must be >= 0"):
+        RunSpec("prior-off", "active", "ekf", 0, -5)

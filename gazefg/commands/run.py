@@ -19,11 +19,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from ..config import load_config, single_run
+    from ..errors import StudyError
     from ..report import load_results
-    from ..study import RunSpec, run_study
+    from ..study import META_FILE, RunSpec, run_study
     from .plot import report
 
+    if (Path(args.out) / META_FILE).exists() and not args.overwrite:
+        raise StudyError(f"{args.out} already holds results; pass --overwrite to replace them")
     config = load_config(args.config)
     scenario = args.scenario or config.scenarios[0].name
     config.scenario(scenario)  # an unknown name is an error naming the config

@@ -8,16 +8,15 @@ from collections.abc import Sequence
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from ..belief import BeliefBase, as_prior
+from ..belief import BeliefBase, as_prior, check_control_cov, check_landmarks
 from ..errors import EstimatorError
-from ..models import effective_control_cov, bearing, bearing_jacobian, gaussian_entropy, transition, transition_jacobians, wrap_angle
+from ..models import (PAPER_CONTROL_COV, angle_residual, bearing, bearing_jacobian, effective_control_cov, gaussian_entropy,
+                      stereo, stereo_jacobian, transition, transition_jacobians)
 from ..reward import landmark_information_gains
 from ..rig import Rig
 from ..types import Control, Observation
 
 __all__ = ["EkfBelief"]
-
-_EYE2 = np.eye(2)
 
 
 class _LandmarkFilter(ExtendedKalmanFilter):
@@ -38,10 +37,6 @@ def _clone(kf: _LandmarkFilter) -> _LandmarkFilter:
     return twin
 
 
-def _angle_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return wrap_angle(np.subtract(a, b))
-
-
 class EkfBelief(BeliefBase):
     """Independent EKFs, one per landmark, in the current robot frame (the paper, SPEC.md).
 
@@ -57,9 +52,9 @@ class EkfBelief(BeliefBase):
         control_cov: control noise covariance Q = diag(σv², σω²), shape (2, 2), (m/s)² and (rad/s)².
     """
 
-    def __init__(self, prior_means: np.ndarray, prior_covs: np.ndarray, control_cov: np.ndarray = np.diag([0.01, 0.01])):
+    def __init__(self, prior_means: np.ndarray, prior_covs: np.ndarray, control_cov: np.ndarray = PAPER_CONTROL_COV):
         means, covs = as_prior(prior_means, prior_covs)
-        self.control_cov = np.array(control_cov, dtype=float).reshape(2, 2)
+        self.control_cov = check_control_cov(control_cov)
         self._filters: list[_LandmarkFilter] = []
         for m, c in zip(means, covs):
             kf = _LandmarkFilter(dim_x=2, dim_z=2)
@@ -105,16 +100,13 @@ class EkfBelief(BeliefBase):
     def update(self, observations: Sequence[Observation]) -> None:
         if not observations:
             return
+        check_landmarks(observations, len(self._filters))
         self._settle()
         self._own()
         for obs in observations:
-            if not 0 <= obs.landmark < len(self._filters):
-                raise EstimatorError(
-                    f"observation of landmark index {obs.landmark}, but the belief tracks {len(self._filters)}"
-                )
             kf = self._filters[obs.landmark]
             if obs.kind == "stereo":
-                kf.update(obs.value, lambda x: _EYE2, lambda x: x, R=obs.noise)
+                kf.update(obs.value, stereo_jacobian, stereo, R=obs.noise)
             else:
                 o = obs.origin
                 kf.update(
@@ -122,7 +114,7 @@ class EkfBelief(BeliefBase):
                     lambda x: bearing_jacobian(x, o),
                     lambda x: np.atleast_1d(bearing(x, o)),
                     R=obs.noise,
-                    residual=_angle_residual,
+                    residual=angle_residual,
                 )
             if not (np.all(np.isfinite(kf.x)) and np.all(np.isfinite(kf.P))):
                 raise EstimatorError(

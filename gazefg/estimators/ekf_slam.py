@@ -15,17 +15,13 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.linalg import block_diag
 
-from ..belief import as_prior
+from ..belief import as_prior, check_control_cov, check_landmarks
 from ..errors import EstimatorError
-from ..models import bearing, bearing_jacobian, effective_control_cov, pose_step, wrap_angle
+from ..models import PAPER_CONTROL_COV, angle_residual, bearing, bearing_jacobian, effective_control_cov, pose_step
 from ..types import Control, Observation
-from .joint import POSE_DIM, JointBeliefBase, check_control_cov, robot_frame_jacobian
+from .joint import POSE_DIM, JointBeliefBase, robot_frame_jacobian
 
 __all__ = ["SlamFilter", "EkfSlamBelief"]
-
-
-def _angle_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return wrap_angle(np.subtract(a, b))
 
 
 class SlamFilter(ExtendedKalmanFilter):
@@ -66,7 +62,7 @@ class SlamFilter(ExtendedKalmanFilter):
         else:
             H = bearing_jacobian(r[0], obs.origin) @ jac
             hx = np.atleast_1d(bearing(r[0], obs.origin))
-            self.update(obs.value, lambda x: H, lambda x: hx, R=obs.noise, residual=_angle_residual)
+            self.update(obs.value, lambda x: H, lambda x: hx, R=obs.noise, residual=angle_residual)
 
     def twin(self) -> SlamFilter:
         """An independent copy (filterpy rebinds ``x`` and ``P`` on every step; copying them is enough)."""
@@ -89,7 +85,7 @@ class EkfSlamBelief(JointBeliefBase):
     """
 
     def __init__(self, prior_means: np.ndarray, prior_covs: np.ndarray,
-                 control_cov: np.ndarray = np.diag([0.01, 0.01])):
+                 control_cov: np.ndarray = PAPER_CONTROL_COV):
         means, covs = as_prior(prior_means, prior_covs)
         self.control_cov = check_control_cov(control_cov)
         self.filter = SlamFilter(np.concatenate((np.zeros(POSE_DIM), means.reshape(-1))),
@@ -105,10 +101,8 @@ class EkfSlamBelief(JointBeliefBase):
         self._changed()
 
     def update(self, observations: Sequence[Observation]) -> None:
-        n = (self.filter.dim_x - POSE_DIM) // 2
+        check_landmarks(observations, (self.filter.dim_x - POSE_DIM) // 2)
         for obs in observations:
-            if not 0 <= obs.landmark < n:
-                raise EstimatorError(f"observation of landmark index {obs.landmark}, but the belief tracks {n}")
             self.filter.update_observation(obs)
             if not (np.all(np.isfinite(self.filter.x)) and np.all(np.isfinite(self.filter.P))):
                 raise EstimatorError(

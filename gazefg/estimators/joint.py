@@ -20,12 +20,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..belief import BeliefBase
-from ..errors import ConfigError
 from ..models import gaussian_entropy
 from ..reward.joint import joint_information_gains
 from ..rig import Rig
 
-__all__ = ["POSE_DIM", "robot_frame_jacobian", "robot_frame_joint", "check_control_cov", "JointBeliefBase"]
+__all__ = ["POSE_DIM", "robot_frame_jacobian", "robot_frame_joint", "JointBeliefBase"]
 
 #: Length of the pose part of the joint state: (x, y, θ).
 POSE_DIM = 3
@@ -68,18 +67,6 @@ def robot_frame_joint(state: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, n
     r, jac = robot_frame_jacobian(state)
     joint = jac @ cov @ jac.T
     return r, 0.5 * (joint + joint.T)
-
-
-def check_control_cov(control_cov: np.ndarray) -> np.ndarray:
-    """Q as a (2, 2) symmetric positive semi-definite array, or a :class:`ConfigError`."""
-    q = np.asarray(control_cov, dtype=float)
-    if q.size != 4 or not np.all(np.isfinite(q)):
-        raise ConfigError(f"must be a finite 2×2 covariance of (v, ω), got {np.asarray(control_cov).tolist()}",
-                          key="control_cov")
-    q = q.reshape(2, 2)
-    if not np.allclose(q, q.T) or np.linalg.eigvalsh(q)[0] < 0.0:
-        raise ConfigError(f"must be symmetric positive semi-definite, got {q.tolist()}", key="control_cov")
-    return q
 
 
 class JointBeliefBase(BeliefBase):

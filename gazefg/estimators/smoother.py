@@ -47,12 +47,12 @@ import numpy as np
 from gtsam.symbol_shorthand import L, X
 from scipy.linalg import block_diag
 
-from ..belief import as_prior
+from ..belief import as_prior, check_control_cov
 from ..errors import ConfigError, EstimatorError
-from ..models import bearing, bearing_jacobian, effective_control_cov, wrap_angle
+from ..models import PAPER_CONTROL_COV, bearing, bearing_jacobian, effective_control_cov, wrap_angle
 from ..types import Control, Observation
 from .ekf_slam import SlamFilter
-from .joint import POSE_DIM, JointBeliefBase, check_control_cov
+from .joint import POSE_DIM, JointBeliefBase
 
 __all__ = ["SmootherBelief"]
 
@@ -192,7 +192,7 @@ class SmootherBelief(JointBeliefBase):
     """
 
     def __init__(self, prior_means: np.ndarray, prior_covs: np.ndarray,
-                 control_cov: np.ndarray = np.diag([0.01, 0.01]), lag: int | None = None):
+                 control_cov: np.ndarray = PAPER_CONTROL_COV, lag: int | None = None):
         means, covs = as_prior(prior_means, prior_covs)
         self.control_cov = check_control_cov(control_cov)
         self.lag = _check_lag(lag)

@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["inv", "logdet", "cholesky", "linear_update", "kl_divergence", "kl_shift_terms", "kl_of_shift",
-           "information_update_kl_2d"]
+__all__ = ["inv", "logdet", "cholesky", "kl_shift_terms", "kl_of_shift", "information_update_kl_2d"]
 
 
 def inv(A: np.ndarray) -> np.ndarray:
@@ -50,30 +49,6 @@ def cholesky(A: np.ndarray) -> np.ndarray:
     out[..., 1, 0] = l21
     out[..., 1, 1] = np.sqrt(A[..., 1, 1] - l21 * l21)
     return out
-
-
-def linear_update(cov: np.ndarray, H: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Kalman gain and posterior covariance of a linear(ised) measurement.
-
-    Args:
-        cov: prior covariance Σ, shape (..., d, d).
-        H: measurement Jacobian, shape (..., m, d).
-        R: measurement noise covariance, shape (..., m, m).
-    Returns:
-        ``K = Σ Hᵀ S⁻¹`` shape (..., d, m) and ``Σ_post = Σ − K S Kᵀ`` shape (..., d, d), with
-        ``S = H Σ Hᵀ + R``. A measured value ``z`` moves the mean by ``K·(z − h(μ))``.
-    """
-    PHt = cov @ np.swapaxes(H, -1, -2)
-    S = H @ PHt + R
-    K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)  # S is symmetric
-    post = cov - K @ S @ np.swapaxes(K, -1, -2)
-    return K, 0.5 * (post + np.swapaxes(post, -1, -2))
-
-
-def kl_divergence(mean_q: np.ndarray, cov_q: np.ndarray, mean_p: np.ndarray, cov_p: np.ndarray) -> np.ndarray:
-    """Closed-form KL(q ‖ p) between Gaussians, nats; means (..., d), covariances (..., d, d)."""
-    const, p_inv = kl_shift_terms(cov_q, cov_p)
-    return kl_of_shift(const, p_inv, np.asarray(mean_q) - np.asarray(mean_p))
 
 
 def kl_shift_terms(cov_q: np.ndarray, cov_p: np.ndarray, p_inv: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -47,13 +47,11 @@ class HypotheticalObservations:
         column: shape (L, K, M) int — each draw's observation set.
         info_matrix: Λ of every column, shape (L, 1 + U + S, 2, 2), m⁻²; column 0 is zero.
         info_vector: η of each draw's own set, shape (L, K, M, 2), m⁻¹; zero where nothing is seen.
-        pair_counts: the distinct numbers of stereo pairs, ascending (the paper's rig: (1, 3)).
     """
 
     column: np.ndarray
     info_matrix: np.ndarray
     info_vector: np.ndarray
-    pair_counts: tuple[int, ...]
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,7 +162,7 @@ def hypothetical_observations(
     else:
         along[..., 0] += n * (w[0, 0] * ex + w[0, 1] * ey) + root_n * (a[0, 0] * nu[..., 0] + a[0, 1] * nu[..., 1])
         along[..., 1] += n * (w[1, 0] * ex + w[1, 1] * ey) + root_n * (a[1, 0] * nu[..., 0] + a[1, 1] * nu[..., 1])
-    return HypotheticalObservations(column, info, along, const.pair_counts)
+    return HypotheticalObservations(column, info, along)
 
 
 def landmark_kl_samples(
@@ -191,6 +189,7 @@ def landmark_kl_samples(
     draws = draw_positions(means, covs, len(rig.mode_names), samples, rng)
     hyp = hypothetical_observations(rig, means, draws, rng)
     table = information_update_kl_2d(covs, hyp.info_matrix)  # (L, 1 + V, 4): c, B₀₀, B₀₁, B₁₁
+    table[:, 0] = 0.0  # column 0, nothing seen: exactly no information, not the closed form's rounding
     g = table[np.arange(len(means))[:, None, None], hyp.column]  # (L, K, M, 4); column 0 gives 0
     ex, ey = hyp.info_vector[..., 0], hyp.info_vector[..., 1]
     return g[..., 0] + 0.5 * (g[..., 1] * ex * ex + 2.0 * g[..., 2] * ex * ey + g[..., 3] * ey * ey)

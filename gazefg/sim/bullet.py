@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 from ..errors import ConfigError
-from ..models import effective_control_cov, to_robot_frame, wrap_angle
+from ..models import PAPER_CONTROL_COV, effective_control_cov, to_robot_frame, wrap_angle
 from ..perception import Intrinsics, MarkerDetector, PanCamera, Perception, PerceptionResult, marker_pattern
 from ..perception.markers import check_marker_ids
 from ..rig import Rig
@@ -155,7 +155,7 @@ class BulletWorld:
         scenario: Scenario,
         rig: Rig,
         *,
-        control_cov: np.ndarray = np.diag([0.01, 0.01]),
+        control_cov: np.ndarray = PAPER_CONTROL_COV,
         dt: float = 1.0,
         resolution: tuple[int, int] = (640, 480),
         hfov_deg: float = 50.0,

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..models import effective_control_cov, pose_step, to_robot_frame
+from ..models import PAPER_CONTROL_COV, effective_control_cov, pose_step, to_robot_frame
+from ..belief import check_control_cov
 from ..rig import Rig
 from ..scenario import Scenario
 from ..types import Control, Observation
@@ -29,11 +30,11 @@ class KinematicWorld:
         visit_radius: a landmark is visited once the true robot is this close to it, m.
     """
 
-    def __init__(self, scenario: Scenario, rig: Rig, control_cov: np.ndarray = np.diag([0.01, 0.01]),
+    def __init__(self, scenario: Scenario, rig: Rig, control_cov: np.ndarray = PAPER_CONTROL_COV,
                  dt: float = 1.0, visit_radius: float = 0.3):
         self.scenario = scenario
         self.rig = rig
-        self.control_cov = np.asarray(control_cov, dtype=float)
+        self.control_cov = check_control_cov(control_cov)
         self.dt = float(dt)
         self.visit_radius = float(visit_radius)
         self.reset(0)
