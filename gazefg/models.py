@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from .types import Control
+
 __all__ = [
     "wrap_angle",
     "displacement",
@@ -23,6 +25,7 @@ __all__ = [
     "bearing_jacobian",
     "gaussian_entropy",
     "effective_control_cov",
+    "executed_control",
     "angle_residual",
     "PAPER_CONTROL_COV",
 ]
@@ -157,3 +160,20 @@ def effective_control_cov(v: float, omega: float, control_cov: np.ndarray) -> np
     if v == 0.0 and omega == 0.0:
         return np.zeros((2, 2))
     return np.asarray(control_cov, dtype=float)
+
+
+def executed_control(control: Control, control_cov: np.ndarray, draw: np.ndarray) -> Control:
+    """The control a world really executes: ``û + chol(Q')·draw`` ~ N(û, Q'), with Q' the
+    :func:`effective_control_cov` (no noise when the robot is told to stand still).
+
+    Args:
+        control: the commanded (v, ω), m/s and rad/s.
+        control_cov: Q, (2, 2), (m/s)² and (rad/s)².
+        draw: two standard normal numbers, (2,). Worlds draw them every step, stopped or not, so
+            the noise of step t is the same whatever happened before.
+    """
+    Q = effective_control_cov(control.v, control.omega, control_cov)
+    if not Q.any():
+        return control
+    noise = np.linalg.cholesky(Q) @ np.asarray(draw, dtype=float)
+    return Control(control.v + float(noise[0]), control.omega + float(noise[1]))

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from gazefg import models
+from gazefg.types import Control
 
 from conftest import central_difference
 
@@ -75,3 +76,13 @@ def test_stopped_robot_has_no_control_noise():
     Q = np.diag([0.01, 0.02])
     assert not models.effective_control_cov(0.0, 0.0, Q).any()
     np.testing.assert_array_equal(models.effective_control_cov(0.1, 0.0, Q), Q)
+
+
+def test_executed_control_is_the_command_plus_cholesky_of_Q_times_the_draw():
+    Q = np.array([[0.04, 0.01], [0.01, 0.02]])
+    u = Control(0.1, -0.2)
+    draw = np.array([0.5, -1.5])
+    L = np.linalg.cholesky(Q)
+    np.testing.assert_allclose(models.executed_control(u, Q, draw), np.array(u) + L @ draw, atol=1e-15)
+    assert models.executed_control(Control(0.0, 0.0), Q, draw) == Control(0.0, 0.0)  # told to stand still
+    assert models.executed_control(u, np.zeros((2, 2)), draw) == u

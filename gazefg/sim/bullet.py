@@ -36,8 +36,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..belief import check_control_cov
 from ..errors import ConfigError
-from ..models import PAPER_CONTROL_COV, effective_control_cov, to_robot_frame, wrap_angle
+from ..models import PAPER_CONTROL_COV, executed_control, to_robot_frame, wrap_angle
 from ..perception import Intrinsics, MarkerDetector, PanCamera, Perception, PerceptionResult, marker_pattern
 from ..perception.markers import check_marker_ids
 from ..rig import Rig
@@ -192,7 +193,7 @@ class BulletWorld:
                 raise ConfigError(f"must be an integer >= {low}, got {value!r}", key=key)
         self.scenario = scenario
         self.rig = rig
-        self.control_cov = np.asarray(control_cov, dtype=float).reshape(2, 2)
+        self.control_cov = check_control_cov(control_cov)
         self.dt = _finite("dt", dt, 0.0)
         self.substeps = int(round(self.dt * physics_hz))
         if self.substeps < 1 or abs(self.substeps - self.dt * physics_hz) > 1e-6:
@@ -421,11 +422,7 @@ class BulletWorld:
         return result.observations
 
     def apply(self, control: Control, gaze: np.ndarray) -> Control:
-        # Always draw, so the noise of step t is the same whether or not the robot stopped earlier.
-        draw = self._motion_rng.standard_normal(2)
-        Q = effective_control_cov(control.v, control.omega, self.control_cov)
-        noise = np.linalg.cholesky(Q) @ draw if Q.any() else np.zeros(2)
-        v, omega = control.v + noise[0], control.omega + noise[1]
+        v, omega = executed_control(control, self.control_cov, self._motion_rng.standard_normal(2))
         half_track = 0.5 * _TRACK_M
         self._pan_target = np.asarray(gaze, dtype=float).reshape(-1).copy()
         self._drive(np.array([v - omega * half_track, v + omega * half_track]) / _WHEEL_RADIUS_M, self._pan_target)

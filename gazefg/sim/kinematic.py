@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..models import PAPER_CONTROL_COV, effective_control_cov, pose_step, to_robot_frame
+from ..models import PAPER_CONTROL_COV, executed_control, pose_step, to_robot_frame
 from ..belief import check_control_cov
 from ..rig import Rig
 from ..scenario import Scenario
@@ -55,10 +55,8 @@ class KinematicWorld:
 
     def apply(self, control: Control, gaze: np.ndarray) -> Control:
         # Always draw, so the noise of step t is the same whether or not the robot stopped earlier.
-        draw = self._motion_rng.standard_normal(2)
-        Q = effective_control_cov(control.v, control.omega, self.control_cov)
-        noise = np.linalg.cholesky(Q) @ draw if Q.any() else np.zeros(2)
-        self.pose = pose_step(self.pose, control.v + noise[0], control.omega + noise[1], self.dt)
+        executed = executed_control(control, self.control_cov, self._motion_rng.standard_normal(2))
+        self.pose = pose_step(self.pose, executed.v, executed.omega, self.dt)
         self._visits.update(self.pose)
         return control
 
