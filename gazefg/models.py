@@ -18,6 +18,7 @@ __all__ = [
     "transition",
     "transition_jacobians",
     "pose_step",
+    "control_between",
     "to_robot_frame",
     "stereo",
     "stereo_jacobian",
@@ -108,6 +109,23 @@ def pose_step(pose: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray
     x, y, th = np.asarray(pose, dtype=float)
     d = v * dt
     return np.array([x + d * np.cos(th), y + d * np.sin(th), float(wrap_angle(th + omega * dt))])
+
+
+def control_between(start: np.ndarray, end: np.ndarray, dt: float) -> Control:
+    """The (v, ω) held for ``dt`` whose :func:`pose_step` best explains a motion from world pose
+    ``start`` to ``end`` (x, y, θ; m, rad): the motion model's inverse, for odometry.
+
+    ``ω·dt`` is the heading change (wrapped). The model moves only along the start heading, so no
+    ``v`` reproduces a sideways displacement; ``v·dt`` is the displacement's component along the start
+    heading, which puts the model's end point nearest the true one (least squares). It is exact for
+    motion the model can make (forward, then turn); for an arc of length ``s`` turning by ``φ`` it is
+    ``s·sin φ/φ`` and the model's end misses the true one sideways by ``s·(1 − cos φ)/φ ≈ s·φ/2``,
+    which Q must cover. (The chord, ``|end − start|``, is longer by ``s·φ²/8`` and misses by more.)
+    """
+    x0, y0, th0 = np.asarray(start, dtype=float)
+    x1, y1, th1 = np.asarray(end, dtype=float)
+    forward = math.cos(th0) * (x1 - x0) + math.sin(th0) * (y1 - y0)
+    return Control(forward / dt, float(wrap_angle(th1 - th0)) / dt)
 
 
 def to_robot_frame(points_world: np.ndarray, pose: np.ndarray) -> np.ndarray:

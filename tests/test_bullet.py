@@ -167,11 +167,10 @@ def test_pans_are_rate_limited_and_bearings_use_the_measured_angle():
 
 
 def true_motion(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
-    """Signed distance driven (along the chord of the arc, which points half way through the turn)
-    and heading change between two world poses."""
+    """The motion model's view of a true step between two world poses: the displacement along the
+    start heading (the model moves only along it) and the heading change."""
     turn = float(wrap_angle(after[2] - before[2]))
-    chord = before[2] + turn / 2
-    return float((after[:2] - before[:2]) @ [np.cos(chord), np.sin(chord)]), turn
+    return float((after[:2] - before[:2]) @ [np.cos(before[2]), np.sin(before[2])]), turn
 
 
 def test_wheel_odometry_matches_the_true_motion_and_the_noise_is_Q():
@@ -187,10 +186,11 @@ def test_wheel_odometry_matches_the_true_motion_and_the_noise_is_Q():
                 odometry = world.apply(u, np.zeros(3))
                 rows.append((*u, *odometry, *true_motion(before, world.truth().pose)))
         v, w, v_odo, w_odo, ds, dth = np.array(rows).T
-        # odometry measures what was driven: within 5 mm and 0.3° per step (an arc's chord is a little
-        # shorter than the arc), far inside Q (0.1 m/s, 5.7°/s)
-        assert np.sqrt(np.mean((v_odo - ds) ** 2)) < 0.005
-        assert np.sqrt(np.mean((w_odo - dth) ** 2)) < np.radians(0.3)
+        # odometry measures what was driven, as the motion model's (v, ω) (models.control_between):
+        # within 1 mm and 0.1° per step (measured: 0.2 mm, 0.01°; the arc's length instead of its
+        # forward component would be 3 mm off), far inside Q (0.1 m/s, 5.7°/s)
+        assert np.sqrt(np.mean((v_odo - ds) ** 2)) < 0.001
+        assert np.sqrt(np.mean((w_odo - dth) ** 2)) < np.radians(0.1)
         # what was driven differs from the command by noise of Q's size (36 draws: ±40 % on σ)
         sigma_v, sigma_w = np.sqrt(np.diag(Q))
         assert 0.6 * sigma_v < np.std(ds - v) < 1.4 * sigma_v

@@ -86,3 +86,28 @@ def test_executed_control_is_the_command_plus_cholesky_of_Q_times_the_draw():
     np.testing.assert_allclose(models.executed_control(u, Q, draw), np.array(u) + L @ draw, atol=1e-15)
     assert models.executed_control(Control(0.0, 0.0), Q, draw) == Control(0.0, 0.0)  # told to stand still
     assert models.executed_control(u, np.zeros((2, 2)), draw) == u
+
+
+@pytest.mark.parametrize("v,omega,dt", [(0.1, 0.0, 1.0), (0.2, 0.6, 1.0), (-0.15, -0.4, 0.5)])
+def test_control_between_inverts_the_motion_model(v, omega, dt):
+    start = np.array([1.0, -2.0, 2.8])
+    u = models.control_between(start, models.pose_step(start, v, omega, dt), dt)
+    assert u == pytest.approx((v, omega), abs=1e-12)
+
+
+def test_control_between_puts_the_model_end_nearest_an_arc_end():
+    """An arc of 0.2 m turning 0.6 rad: v·dt = s·sin φ/φ, and no other v brings the model's end closer."""
+    s, phi = 0.2, 0.6
+    start = np.array([0.5, 0.3, -1.0])
+    c, si = np.cos(start[2]), np.sin(start[2])
+    local = np.array([s * np.sin(phi) / phi, s * (1 - np.cos(phi)) / phi])  # the arc's end, start frame
+    end = np.array([*(start[:2] + [c * local[0] - si * local[1], si * local[0] + c * local[1]]), start[2] + phi])
+    u = models.control_between(start, end, 1.0)
+    assert u.v == pytest.approx(s * np.sin(phi) / phi) and u.omega == pytest.approx(phi)
+
+    def miss(v):
+        return np.linalg.norm(models.pose_step(start, v, u.omega, 1.0)[:2] - end[:2])
+
+    chord = np.linalg.norm(end[:2] - start[:2])
+    assert miss(u.v) == pytest.approx(s * (1 - np.cos(phi)) / phi)
+    assert all(miss(u.v) < miss(other) for other in (chord, s, u.v - 1e-3, u.v + 1e-3))

@@ -12,9 +12,12 @@ What differs from the kinematic world, on purpose:
   per step (:meth:`BulletWorld.step_info`), so a study can count where they disagree (occlusion,
   decode failures, range, viewing angle).
 - The odometry returned by :meth:`BulletWorld.apply` comes from the wheel encoders, not from the
-  commanded control (``odometry = "commanded"`` restores the kinematic world's choice). The executed wheel speeds carry noise whose (v, ω) covariance is SPEC.md's Q.
-  The robot drives an arc, while the estimator's model moves forward then turns: the difference
-  (at most ``v·dt·ω·dt/2``, 3 cm at 0.1 m/s and 0.6 rad/s) is left to Q, as on the real robot.
+  commanded control (``odometry = "commanded"`` restores the kinematic world's choice). The
+  executed wheel speeds carry noise whose (v, ω) covariance is SPEC.md's Q.
+  The robot drives an arc, while the estimator's model moves forward then turns: the encoders' arc
+  is turned into (v, ω) by the model's inverse (:func:`gazefg.models.control_between`), and what
+  the model cannot reproduce — the arc's sideways offset, ``≈ v·dt·ω·dt/2``, 3 cm at 0.1 m/s and
+  0.6 rad/s — is left to Q, as on the real robot.
 - Bearings use each camera's *measured* pan angle, and an image taken while a camera still moves
   is flagged.
 
@@ -38,7 +41,7 @@ import numpy as np
 
 from ..belief import check_control_cov
 from ..errors import ConfigError
-from ..models import PAPER_CONTROL_COV, executed_control, to_robot_frame, wrap_angle
+from ..models import PAPER_CONTROL_COV, control_between, executed_control, to_robot_frame, wrap_angle
 from ..perception import Intrinsics, MarkerDetector, PanCamera, Perception, PerceptionResult, marker_pattern
 from ..perception.markers import check_marker_ids
 from ..rig import Rig
@@ -439,8 +442,8 @@ class BulletWorld:
         counted[np.abs(counted) <= 1] = 0
         if self.odometry == "commanded":
             return control
-        turned = counted * (2.0 * np.pi / self.encoder_ticks) * _WHEEL_RADIUS_M  # m per wheel
-        return Control(float(turned.mean() / self.dt), float((turned[1] - turned[0]) / _TRACK_M / self.dt))
+        rolled = counted * (2.0 * np.pi / self.encoder_ticks) * _WHEEL_RADIUS_M  # m per wheel (left, right)
+        return control_between(np.zeros(3), _arc_end(rolled.mean(), (rolled[1] - rolled[0]) / _TRACK_M), self.dt)
 
     def truth(self) -> Truth:
         return Truth(self._pose(), self.scenario.landmarks.copy(), self._visits.visited.copy())
@@ -550,6 +553,16 @@ class BulletWorld:
             "t_perception_ms": round(t_perception_ms, 2),
             "t_physics_ms": round(self._t_physics_ms, 2),
         }
+
+
+def _arc_end(length_m: float, turn_rad: float) -> np.ndarray:
+    """Where a differential drive ends, (x, y, θ) in its start frame (m, rad), after rolling
+    ``length_m`` (the wheels' mean) while turning by ``turn_rad`` at a constant rate: an arc of
+    radius ``length_m/turn_rad``, so x = s·sin φ/φ and y = s·(1 − cos φ)/φ (a straight line at φ = 0)."""
+    half = 0.5 * turn_rad
+    forward = length_m * np.sinc(turn_rad / np.pi)  # np.sinc(x) = sin(πx)/(πx)
+    sideways = length_m * np.sin(half) * np.sinc(half / np.pi)
+    return np.array([forward, sideways, turn_rad])
 
 
 def _distance_to_path(point: np.ndarray, waypoints: np.ndarray) -> float:
