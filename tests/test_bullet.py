@@ -166,6 +166,46 @@ def test_pans_are_rate_limited_and_bearings_use_the_measured_angle():
         world.close()
 
 
+def test_the_first_observation_pans_the_cameras_to_the_gaze_asked_for():
+    """After a reset the cameras face forward; observing first with mode f pans them there (the robot
+    waits, at rest), so the left camera, at +40°, sees the landmark in front of it — as its cone says."""
+    rig = Rig.paper()
+    ahead_left = np.array([0.0, 0.15]) + 1.5 * np.array([np.cos(np.radians(40.0)), np.sin(np.radians(40.0))])
+    scenario = scenario_from_dict({"name": "left", "landmark": [
+        {"true": ahead_left.tolist(), "prior_mean": ahead_left.tolist(), "prior_var": 0.25}]})
+    world = BulletWorld(scenario, rig, resolution=[320, 240], distractors=0)
+    try:
+        world.reset(0)
+        start = world.truth().pose
+        observations = world.observe(rig.gaze("f"))
+        frame, info = world.last_frame, world.step_info()
+        np.testing.assert_allclose(frame.pan_rad, rig.gaze("f"), atol=np.radians(0.2))
+        assert not frame.moving.any() and info["pan_moving"] == 0
+        assert frame.result.seen[0].tolist() == frame.cone[0].tolist() == [True, False, False]
+        assert [(o.kind, o.cameras) for o in observations] == [("bearing", (0,))]
+        np.testing.assert_allclose(world.truth().pose, start, atol=1e-3)
+    finally:
+        world.close()
+
+
+def test_render_is_what_observe_sees_without_the_detection():
+    world = BulletWorld(TWO, Rig.paper(), resolution=[320, 240], distractors=0)
+    try:
+        pans = np.radians([10.0, 0.0, -5.0])
+        pose = looking_at(TWO.landmarks[0], 1.2, 10.0, 180.0, 0.0, 0.0)
+        images = world.render(pose, pans)
+        assert len(images) == 3 and all(i.shape == (240, 320, 3) and i.dtype == np.uint8 for i in images)
+        assert world.last_frame is None  # nothing was detected
+        np.testing.assert_allclose(world.truth().pose, pose, atol=1e-9)
+        world.observe(pans)  # the cameras are there already: the same images, now through perception
+        for rendered, observed in zip(images, world.last_frame.images):
+            np.testing.assert_array_equal(rendered, observed)
+        assert world.last_frame.result.seen[0].all()
+        assert not np.array_equal(world.render(pose, np.zeros(3))[0], images[0])
+    finally:
+        world.close()
+
+
 def true_motion(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
     """The motion model's view of a true step between two world poses: the displacement along the
     start heading (the model moves only along it) and the heading change."""

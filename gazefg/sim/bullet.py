@@ -397,24 +397,44 @@ class BulletWorld:
         p.resetBasePositionAndOrientation(self._robot, np.array([x, y, _WHEEL_RADIUS_M]) + axes @ self._com_offset,
                                           orientation)
         p.resetBaseVelocity(self._robot, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
-        self._pan_target = np.asarray(pan_rad, dtype=float).reshape(-1).copy()
+        self._pan_target = self._gaze(pan_rad)
         for joint in range(p.getNumJoints(self._robot)):
             p.resetJointState(self._robot, joint, 0.0, 0.0)
         for joint, angle in zip(self._pans, self._pan_target):
             p.resetJointState(self._robot, joint, float(angle), 0.0)
-        self._drive(np.zeros(2), self._pan_target)
+        self._command_wheels(np.zeros(2))
+        self._command_pans(self._pan_target)
         self._ticks = self._encoder_ticks()
         self.last_frame = None
         self._info = self._stats(None, 0.0, 0.0)
 
+    def render(self, pose: np.ndarray, pan_rad: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The cameras' images with the robot at world pose ``(x, y, θ)`` (m, rad) and the cameras
+        panned to ``pan_rad`` (C,), rad — what a camera emulator or a calibration needs, without the
+        detection :meth:`observe` adds.
+
+        The robot is put there at rest (:meth:`teleport`: no visits, no odometry, ``last_frame``
+        cleared) and stays there. Returns one RGB image per camera, rig order, each (H, W, 3) uint8,
+        with the configured blur and pixel noise (drawn from the world's sensing stream).
+        """
+        self.teleport(pose, pan_rad)
+        return self._images()
+
     def observe(self, gaze: np.ndarray) -> list[Observation]:
-        gaze = np.asarray(gaze, dtype=float).reshape(-1)
+        """What the cameras, panned to ``gaze`` (C,) rad, see now (robot frame).
+
+        In the loop :meth:`apply` has already sent the pans to ``gaze``; one still on its way (80°
+        take longer than a step at 60°/s) is imaged where it is, measured and flagged as moving.
+        Cameras that were sent elsewhere — the first step of an episode with a mode other than
+        all-forward, or a caller's new gaze — are panned to ``gaze`` first: physics runs, the wheels
+        keep their command, until the pans settle (as the robot waits for its servos).
+        """
+        gaze = self._gaze(gaze)
+        if not np.allclose(wrap_angle(gaze - self._pan_target), 0.0):
+            self._pan_to(gaze)
         tic = time.perf_counter()
-        states = self._p.getJointStates(self._robot, self._pans)
-        pan = np.array([s[0] for s in states])
-        moving = (np.abs(wrap_angle(pan - self._pan_target)) > _PAN_SETTLED_RAD) | (
-            np.abs([s[1] for s in states]) > _PAN_STILL_RAD_S)
-        images = tuple(self._degrade(self._render(link)) for link in self._pans)
+        pan, moving = self._pan_state()
+        images = self._images()
         t_render = time.perf_counter() - tic
         tic = time.perf_counter()
         result = self.perception.process(images, pan)
@@ -427,8 +447,9 @@ class BulletWorld:
     def apply(self, control: Control, gaze: np.ndarray) -> Control:
         v, omega = executed_control(control, self.control_cov, self._motion_rng.standard_normal(2))
         half_track = 0.5 * _TRACK_M
-        self._pan_target = np.asarray(gaze, dtype=float).reshape(-1).copy()
-        self._drive(np.array([v - omega * half_track, v + omega * half_track]) / _WHEEL_RADIUS_M, self._pan_target)
+        self._command_wheels(np.array([v - omega * half_track, v + omega * half_track]) / _WHEEL_RADIUS_M)
+        self._pan_target = self._gaze(gaze)
+        self._command_pans(self._pan_target)
         tic = time.perf_counter()
         for _ in range(self.substeps):
             self._p.stepSimulation()
@@ -481,13 +502,48 @@ class BulletWorld:
         angles = np.array([s[0] for s in self._p.getJointStates(self._robot, self._wheels)])
         return np.floor(angles * self.encoder_ticks / (2.0 * np.pi))
 
-    def _drive(self, wheel_rad_s: np.ndarray, pan_rad: np.ndarray) -> None:
-        p = self._p
-        p.setJointMotorControlArray(self._robot, self._wheels, pybullet.VELOCITY_CONTROL,
-                                    targetVelocities=list(wheel_rad_s), forces=[_WHEEL_TORQUE_NM] * 2)
+    def _gaze(self, pan_rad: np.ndarray) -> np.ndarray:
+        """``pan_rad`` as one angle per camera, (C,), rad, or a :class:`ConfigError`."""
+        gaze = np.array(pan_rad, dtype=float).reshape(-1)
+        if gaze.shape != (len(self._pans),) or not np.all(np.isfinite(gaze)):
+            raise ConfigError(f"needs {len(self._pans)} finite pan angles (rad), got {np.asarray(pan_rad).tolist()}",
+                              key="gaze")
+        return gaze
+
+    def _command_wheels(self, wheel_rad_s: np.ndarray) -> None:
+        self._p.setJointMotorControlArray(self._robot, self._wheels, pybullet.VELOCITY_CONTROL,
+                                          targetVelocities=list(wheel_rad_s), forces=[_WHEEL_TORQUE_NM] * 2)
+
+    def _command_pans(self, pan_rad: np.ndarray) -> None:
         for joint, target in zip(self._pans, pan_rad):
-            p.setJointMotorControl2(self._robot, joint, pybullet.POSITION_CONTROL, targetPosition=float(target),
-                                    maxVelocity=self.pan_rate_rad_s, force=_PAN_TORQUE_NM)
+            self._p.setJointMotorControl2(self._robot, joint, pybullet.POSITION_CONTROL, targetPosition=float(target),
+                                          maxVelocity=self.pan_rate_rad_s, force=_PAN_TORQUE_NM)
+
+    def _pan_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Measured pan angle of each camera, (C,), rad, and whether it is still moving, (C,): off its
+        target or turning."""
+        states = self._p.getJointStates(self._robot, self._pans)
+        pan = np.array([s[0] for s in states])
+        moving = (np.abs(wrap_angle(pan - self._pan_target)) > _PAN_SETTLED_RAD) | (
+            np.abs([s[1] for s in states]) > _PAN_STILL_RAD_S)
+        return pan, moving
+
+    def _pan_to(self, gaze: np.ndarray) -> None:
+        """Send the pans to ``gaze`` and run the physics until they settle, for at most twice the time
+        the pan rate needs (plus 0.1 s); the visits follow the robot if it drives meanwhile."""
+        pan, _ = self._pan_state()
+        self._pan_target = gaze
+        self._command_pans(gaze)
+        budget_s = 2.0 * float(np.max(np.abs(wrap_angle(gaze - pan)))) / self.pan_rate_rad_s + 0.1
+        for _ in range(int(np.ceil(budget_s * self.physics_hz))):
+            self._p.stepSimulation()
+            if not self._pan_state()[1].any():
+                break
+        self._visits.update(self._pose())
+
+    def _images(self) -> tuple[np.ndarray, ...]:
+        """Every camera's image now, as configured (blur, noise): (H, W, 3) uint8 RGB each, rig order."""
+        return tuple(self._degrade(self._render(link)) for link in self._pans)
 
     def _render(self, link: int) -> np.ndarray:
         state = self._p.getLinkState(self._robot, link, computeForwardKinematics=True)
