@@ -27,10 +27,9 @@ from gazefg.estimators import make_estimator
 from gazefg.loop import run_episode
 from gazefg.navigation import Navigator
 from gazefg.policy import make_policy
-from gazefg.rig import Rig
 from gazefg.scenario import load_scenario
 from gazefg.sim._pybullet import pybullet
-from gazefg.sim.bullet import BulletWorld
+from gazefg.sim.bullet import BulletWorld, robot_rig
 
 from _common import write_json
 
@@ -48,20 +47,21 @@ class StraightforwardWorld(BulletWorld):
     def __init__(self, scenario, rig, **params):
         super().__init__(scenario, rig, floor="mesh", **params)
 
-    def _render(self, link: int) -> np.ndarray:
-        state = self._p.getLinkState(self._robot, link, computeForwardKinematics=True)
+    def _render(self, camera: int) -> np.ndarray:
+        state = self._p.getLinkState(self._robot, self._pans[camera], computeForwardKinematics=True)
         eye = np.array(state[4])
         axes = np.array(pybullet.getMatrixFromQuaternion(state[5])).reshape(3, 3)
         view = pybullet.computeViewMatrix(eye, eye + axes[:, 0], axes[:, 2])
         width, height = self.resolution
-        rgba = self._p.getCameraImage(width, height, view, self._projection, renderer=pybullet.ER_TINY_RENDERER)[2]
+        rgba = self._p.getCameraImage(width, height, view, self._projections[camera],
+                                     renderer=pybullet.ER_TINY_RENDERER)[2]
         return np.ascontiguousarray(np.reshape(rgba, (height, width, 4))[:, :, :3])
 
 
 def time_episode(world_cls, resolution: tuple[int, int], steps: int) -> dict:
     """Run one episode; per step the wall and CPU time, and the parts the world and the loop time."""
     scenario = load_scenario(SCENARIO)
-    rig = Rig.paper()
+    rig = robot_rig()
     world = world_cls(scenario, rig, control_cov=Q, resolution=list(resolution))
     means, covs = scenario.robot_frame_prior()
     belief = make_estimator("ekf", means, covs, control_cov=Q)

@@ -26,9 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from gazefg.models import wrap_angle
-from gazefg.rig import Rig
 from gazefg.scenario import scenario_from_dict
-from gazefg.sim.bullet import DEFAULT_BEARING_SIGMA_DEG, BulletWorld
+from gazefg.sim.bullet import DEFAULT_BEARING_SIGMA_DEG, BulletWorld, robot_rig
 
 from _common import write_json
 
@@ -94,7 +93,7 @@ def main() -> None:
         "landmark": [{"true": [0.0, 0.0], "prior_mean": [0.0, 0.0], "prior_var": 1.0}],
     })
     extra = {} if args.marker_size is None else {"marker_size_m": args.marker_size}
-    world = BulletWorld(scenario, Rig.paper(), resolution=[width, height], marker=args.marker, distractors=0,
+    world = BulletWorld(scenario, robot_rig(), resolution=[width, height], marker=args.marker, distractors=0,
                         blur_sigma_px=args.blur, noise_sigma=args.noise, **extra)
     world.reset(args.seed)
     rng = np.random.default_rng(args.seed)

@@ -4,6 +4,8 @@ Accuracy tests run at the default 640×480 on clean images; episodes run at 320�
 fast. Poses are put with ``BulletWorld.teleport`` (robot at rest), so each check sees a known geometry.
 """
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -18,7 +20,7 @@ from gazefg.perception import MarkerDetector
 from gazefg.policy import make_policy
 from gazefg.rig import Rig
 from gazefg.scenario import scenario_from_dict
-from gazefg.sim.bullet import BulletWorld
+from gazefg.sim.bullet import BulletWorld, robot_rig
 
 Q = np.diag([0.01, 0.01])
 
@@ -32,9 +34,15 @@ TWO = scenario_from_dict({
 })
 
 
+@pytest.fixture
+def rig() -> Rig:
+    """The paper's rig on the robot's cameras (0.15 m baseline): the world builds its cameras from it."""
+    return robot_rig()
+
+
 @pytest.fixture(scope="module")
 def world640():
-    world = BulletWorld(TWO, Rig.paper(), control_cov=Q, distractors=0)
+    world = BulletWorld(TWO, robot_rig(), control_cov=Q, distractors=0)
     yield world
     world.close()
 
@@ -120,7 +128,7 @@ def test_mirrored_texture_in_a_rendered_image_is_rejected(world640):
 
 
 def test_mirrored_aruco_texture_is_not_decoded():
-    world = BulletWorld(TWO, Rig.paper(), marker="aruco", resolution=[320, 240], distractors=0)
+    world = BulletWorld(TWO, robot_rig(), marker="aruco", resolution=[320, 240], distractors=0)
     try:
         world.observe(np.zeros(3))
         image = world.last_frame.images[1]
@@ -145,7 +153,7 @@ def test_pans_are_rate_limited_and_bearings_use_the_measured_angle():
     scenario = scenario_from_dict({"name": "pan", "landmark": [
         {"true": [2.0 * np.cos(np.radians(20.0)), 2.0 * np.sin(np.radians(20.0))], "prior_mean": [1.9, 0.7],
          "prior_var": 0.25}]})
-    rig = Rig.paper()
+    rig = robot_rig()
     world = BulletWorld(scenario, rig, control_cov=Q, distractors=0, pan_rate_deg_s=60.0)
     try:
         world.teleport(world.truth().pose, rig.gaze("e"))
@@ -169,7 +177,7 @@ def test_pans_are_rate_limited_and_bearings_use_the_measured_angle():
 def test_the_first_observation_pans_the_cameras_to_the_gaze_asked_for():
     """After a reset the cameras face forward; observing first with mode f pans them there (the robot
     waits, at rest), so the left camera, at +40°, sees the landmark in front of it — as its cone says."""
-    rig = Rig.paper()
+    rig = robot_rig()
     ahead_left = np.array([0.0, 0.15]) + 1.5 * np.array([np.cos(np.radians(40.0)), np.sin(np.radians(40.0))])
     scenario = scenario_from_dict({"name": "left", "landmark": [
         {"true": ahead_left.tolist(), "prior_mean": ahead_left.tolist(), "prior_var": 0.25}]})
@@ -189,7 +197,7 @@ def test_the_first_observation_pans_the_cameras_to_the_gaze_asked_for():
 
 
 def test_render_is_what_observe_sees_without_the_detection():
-    world = BulletWorld(TWO, Rig.paper(), resolution=[320, 240], distractors=0)
+    world = BulletWorld(TWO, robot_rig(), resolution=[320, 240], distractors=0)
     try:
         pans = np.radians([10.0, 0.0, -5.0])
         pose = looking_at(TWO.landmarks[0], 1.2, 10.0, 180.0, 0.0, 0.0)
@@ -214,7 +222,7 @@ def true_motion(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
 
 
 def test_wheel_odometry_matches_the_true_motion_and_the_noise_is_Q():
-    world = BulletWorld(TWO, Rig.paper(), control_cov=Q, resolution=[64, 48], distractors=0)
+    world = BulletWorld(TWO, robot_rig(), control_cov=Q, resolution=[64, 48], distractors=0)
     try:
         rng = np.random.default_rng(3)
         rows = []
@@ -246,7 +254,7 @@ def test_wheel_odometry_matches_the_true_motion_and_the_noise_is_Q():
 
 
 def test_without_noise_the_robot_drives_the_commanded_control():
-    world = BulletWorld(TWO, Rig.paper(), control_cov=np.zeros((2, 2)), resolution=[64, 48], distractors=0)
+    world = BulletWorld(TWO, robot_rig(), control_cov=np.zeros((2, 2)), resolution=[64, 48], distractors=0)
     try:
         for u in (Control(0.1, 0.0), Control(0.1, 0.5), Control(0.2, -0.3)):
             before = world.truth().pose
@@ -259,7 +267,7 @@ def test_without_noise_the_robot_drives_the_commanded_control():
 
 
 def test_commanded_odometry_hands_back_the_command():
-    world = BulletWorld(TWO, Rig.paper(), control_cov=Q, resolution=[64, 48], distractors=0, odometry="commanded")
+    world = BulletWorld(TWO, robot_rig(), control_cov=Q, resolution=[64, 48], distractors=0, odometry="commanded")
     try:
         u = Control(0.2, 0.3)
         before = world.truth().pose
@@ -324,7 +332,7 @@ def test_plain_floor_paints_what_the_rendered_floor_shows():
     """The painted floor matches the rendered mesh floor pixel for pixel, where the mesh reaches."""
     images = {}
     for floor in ("plain", "mesh"):
-        world = BulletWorld(TWO, Rig.paper(), resolution=[320, 240], floor=floor, distractors=0)
+        world = BulletWorld(TWO, robot_rig(), resolution=[320, 240], floor=floor, distractors=0)
         world.teleport(np.array([0.3, -0.4, 0.3]), np.zeros(3))
         world.observe(np.zeros(3))
         images[floor] = world.last_frame.images[1].astype(int)
@@ -357,11 +365,41 @@ def test_bad_parameters_are_config_errors(rig):
     two_cameras = Rig(rig.cameras[:2], {"a": (0.0, 0.0)})
     with pytest.raises(ConfigError, match="carries 3 cameras"):
         BulletWorld(TWO, two_cameras)
+    # the paper's rig has its cameras at the origin: no baseline for stereo
+    with pytest.raises(ConfigError, match=r"\[rig\]\.offsets_m puts 'left' and 'middle' both at \[0.0, 0.0\] m"):
+        BulletWorld(TWO, Rig.paper())
+    with pytest.raises(ConfigError, match=r"\[rig\]\.fov_deg gives 200°"):
+        BulletWorld(TWO, robot_rig(fov_deg=200.0))
+
+
+def test_the_cameras_are_where_the_rig_puts_them_with_its_angle_of_view():
+    """A rig with another baseline, a forward offset and 60° cameras: every bearing and stereo point
+    matches the geometry of *that* rig (from the default cameras the bearings would be 1–3° off)."""
+    paper = Rig.paper(fov_deg=60.0)
+    offsets = [(0.05, 0.10), (0.0, 0.0), (0.05, -0.10)]
+    rig = Rig(tuple(replace(c, offset_m=o) for c, o in zip(paper.cameras, offsets)), paper.modes)
+    world = BulletWorld(TWO, rig, distractors=0)
+    try:
+        np.testing.assert_array_equal(world.camera_offsets, offsets)
+        assert world.perception.cameras[0].intrinsics.fx == pytest.approx(320.0 / np.tan(np.radians(30.0)))
+        pans = np.radians([-25.0, -12.0, 0.0])
+        pose = np.array([0.8, 0.3, 0.0])  # the plate 1.2 m ahead, 0.3 m to the right: ~14° off axis
+        world.teleport(pose, pans)
+        observations = world.observe(pans)
+        result = world.last_frame.result
+        assert result.seen[0].all()
+        truth = robot_frame(world, 0)
+        true_bearings = np.arctan2(truth[1] - world.camera_offsets[:, 1], truth[0] - world.camera_offsets[:, 0])
+        assert np.degrees(np.abs(wrap_angle(result.bearings[0] - true_bearings))).max() < 0.1
+        stereo = [o for o in observations if o.kind == "stereo"]
+        assert len(stereo) == 3 and all(np.linalg.norm(o.value - truth) < 0.02 for o in stereo)
+    finally:
+        world.close()
 
 
 def test_blur_and_noise_are_seeded_and_leave_near_markers_readable():
     def frame(seed: int, **params):
-        world = BulletWorld(TWO, Rig.paper(), distractors=0, **params)
+        world = BulletWorld(TWO, robot_rig(), distractors=0, **params)
         try:
             world.reset(seed)
             world.teleport(looking_at(TWO.landmarks[0], 1.5, 0.0, 180.0, 0.0, 0.0), np.zeros(3))

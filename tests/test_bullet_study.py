@@ -6,12 +6,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
-from gazefg.config import load_config
+from gazefg.config import config_from_dict, load_config
+from gazefg.errors import ConfigError
 from gazefg.files import read_csv
-from gazefg.rig import Rig
 from gazefg.scenario import scenario_from_dict
-from gazefg.sim.bullet import BulletWorld
+from gazefg.sim.bullet import BulletWorld, robot_rig
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "studies" / "paper-bullet.toml"
@@ -25,6 +26,21 @@ def test_the_bullet_study_configs_load_with_their_world():
         assert config.study.world == "bullet"
         np.testing.assert_allclose(config.build_rig().camera_offsets, [[0, 0.15], [0, 0], [0, -0.15]])
     assert load_config(CONFIG).worlds["bullet"]["resolution"] == [640, 480]
+
+
+def test_the_cameras_are_configured_once_in_the_rig(tmp_path):
+    """The bullet world builds its cameras from [rig]: without offsets_m (the paper's cameras at the
+    origin) it says so; its former duplicates of [rig] are unknown keys."""
+    scenario = str(ROOT / "studies" / "scenarios" / "prior-off.toml")
+    study = {"scenarios": [scenario], "world": "bullet", "runs": 1, "steps": 1}
+    small = {"resolution": [64, 48], "distractors": 0}
+    with pytest.raises(ConfigError, match=r"worlds\.bullet: .*\[rig\]\.offsets_m puts 'left' and 'middle'"):
+        config_from_dict({"study": study, "worlds": {"bullet": small}}, str(tmp_path / "x.toml"))
+    rig = {"offsets_m": [[0.0, 0.15], [0.0, 0.0], [0.0, -0.15]]}
+    for duplicate in ("baseline_m", "hfov_deg"):
+        with pytest.raises(ConfigError, match=f"worlds.bullet.{duplicate}: world 'bullet' has no parameter"):
+            config_from_dict({"study": study, "rig": rig, "worlds": {"bullet": {**small, duplicate: 0.15}}},
+                             str(tmp_path / "x.toml"))
 
 
 def test_the_bullet_study_and_its_extras_run(tmp_path):
@@ -54,7 +70,7 @@ def test_the_bullet_study_and_its_extras_run(tmp_path):
 def test_detect_cli_prints_the_marker_and_its_bearing(tmp_path):
     scenario = scenario_from_dict({"name": "one", "landmark": [
         {"true": [2.0, 0.3], "prior_mean": [2.0, 0.3], "prior_var": 0.25, "marker_id": 7}]})
-    world = BulletWorld(scenario, Rig.paper(), distractors=0)
+    world = BulletWorld(scenario, robot_rig(), distractors=0)
     world.observe(np.zeros(3))
     image = tmp_path / "middle.png"
     cv2.imwrite(str(image), cv2.cvtColor(world.last_frame.images[1], cv2.COLOR_RGB2BGR))

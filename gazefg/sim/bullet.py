@@ -32,8 +32,9 @@ from __future__ import annotations
 import tempfile
 import time
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
+from itertools import combinations
 from pathlib import Path
 
 import cv2
@@ -50,7 +51,7 @@ from ..types import Control, Observation
 from ..world import Truth, VisitTracker
 from ._pybullet import connect_direct, pybullet
 
-__all__ = ["BulletWorld", "Frame", "DEFAULT_BEARING_SIGMA_DEG", "FLOORS"]
+__all__ = ["BulletWorld", "Frame", "robot_rig", "DEFAULT_BEARING_SIGMA_DEG", "FLOORS"]
 
 #: Per-camera bearing noise the estimator is told, deg: the pipeline's measured bearing error at
 #: 640×480 (``bench/perception.py``, README), rounded up to cover its tail.
@@ -106,6 +107,34 @@ class Frame:
     result: PerceptionResult
 
 
+def robot_rig(baseline_m: float = 0.15, fov_deg: float = 50.0, range_m: float = 2.5) -> Rig:
+    """The paper's rig (:meth:`Rig.paper`: modes a–f, α, r_max, sensor noise) with its cameras
+    mounted as on the pybullet robot: left, middle, right at robot-frame (0, +b), (0, 0), (0, −b), m.
+
+    The same as a study config's ``[rig]`` with ``offsets_m = [[0, b], [0, 0], [0, -b]]``.
+    """
+    paper = Rig.paper(fov_deg, range_m)
+    cameras = tuple(replace(c, offset_m=(0.0, baseline_m * (1 - i))) for i, c in enumerate(paper.cameras))
+    return Rig(cameras, paper.modes, paper.stereo_cov, paper.bearing_var)
+
+
+def _check_cameras(rig: Rig) -> None:
+    """A :class:`ConfigError` unless the rig's cameras can be the robot's: three, each with an angle of
+    view below 180° (a pinhole image), at three distinct positions (stereo needs a baseline)."""
+    if len(rig.cameras) != len(_PAN_JOINTS):
+        raise ConfigError(f"the bullet world's robot carries {len(_PAN_JOINTS)} cameras; the rig has "
+                          f"{len(rig.cameras)} ([rig].offsets_m)")
+    for c in rig.cameras:
+        if not c.fov_rad < np.pi:
+            raise ConfigError(f"the bullet world renders pinhole images: camera {c.name!r} needs an angle of view "
+                              f"below 180°, [rig].fov_deg gives {np.degrees(c.fov_rad):g}°")
+    for a, b in combinations(rig.cameras, 2):
+        if np.allclose(a.offset_m, b.offset_m):
+            raise ConfigError(f"the bullet world's cameras need distinct positions (stereo needs a baseline), but "
+                              f"[rig].offsets_m puts {a.name!r} and {b.name!r} both at {list(a.offset_m)} m; the "
+                              f"robot's default is [[0.0, 0.15], [0.0, 0.0], [0.0, -0.15]] (sim.bullet.robot_rig())")
+
+
 def _finite(key: str, value, low: float, *, strict: bool = True) -> float:
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
     if not ok or (value <= low if strict else value < low):
@@ -118,14 +147,16 @@ class BulletWorld:
 
     Args:
         scenario: start pose, true landmark positions and their marker ids.
-        rig: the reward's model of the cameras (cones, modes); its cone test is recorded beside what
-            the detector found. It must have three cameras (the robot carries three).
+        rig: the cameras: the robot's are built from it — three (left, middle, right), each with its
+            optical centre on its pan axis at the camera's ``offset_m`` (distinct positions: stereo
+            needs a baseline) and its angle of view ``fov_rad`` (< 180°) — and it stays the reward's
+            model (cones, modes), whose cone test is recorded beside what the detector found. In a
+            study config: ``[rig].offsets_m`` and ``[rig].fov_deg`` (:func:`robot_rig` builds the
+            paper's rig with the default 0.15 m baseline).
         control_cov: Q, covariance of the executed (v, ω) around the commanded one, (2, 2),
             (m/s)² and (rad/s)²; realised as noise on the two wheel speeds.
         dt: step length, s.
         resolution: image width and height, px.
-        hfov_deg: horizontal angle of view of the cameras, deg.
-        baseline_m: distance between neighbouring cameras (left, middle, right), m.
         marker: ``"qr"`` or ``"aruco"``.
         marker_size_m: side of the code (without its quiet zone), m.
         marker_height_m: height of the marker's centre above the ground, m (the cameras' optical
@@ -162,8 +193,6 @@ class BulletWorld:
         control_cov: np.ndarray = PAPER_CONTROL_COV,
         dt: float = 1.0,
         resolution: tuple[int, int] = (640, 480),
-        hfov_deg: float = 50.0,
-        baseline_m: float = 0.15,
         marker: str = "qr",
         marker_size_m: float = 0.30,
         marker_height_m: float = 0.40,
@@ -179,9 +208,7 @@ class BulletWorld:
         odometry: str = "encoders",
         visit_radius: float = 0.3,
     ):
-        if len(rig.cameras) != len(_PAN_JOINTS):
-            raise ConfigError(f"the bullet world's robot carries {len(_PAN_JOINTS)} cameras; the rig has "
-                              f"{len(rig.cameras)}", key="rig")
+        _check_cameras(rig)
         if (not isinstance(resolution, (list, tuple)) or len(resolution) != 2
                 or not all(isinstance(r, int) and not isinstance(r, bool) and r >= 16 for r in resolution)):
             raise ConfigError(f"must be [width, height], two integers >= 16 px, got {resolution!r}", key="resolution")
@@ -203,10 +230,6 @@ class BulletWorld:
             raise ConfigError(f"dt·physics_hz must be a whole number of physics steps, got {self.dt}·{physics_hz}",
                               key="physics_hz")
         self.resolution = (int(resolution[0]), int(resolution[1]))
-        self.hfov_rad = np.radians(_finite("hfov_deg", hfov_deg, 0.0))
-        if self.hfov_rad >= np.pi:
-            raise ConfigError(f"must be below 180°, got {hfov_deg!r}", key="hfov_deg")
-        self.baseline_m = _finite("baseline_m", baseline_m, 0.0)
         self.marker = marker
         self.marker_size_m = _finite("marker_size_m", marker_size_m, 0.0)
         self.marker_height_m = _finite("marker_height_m", marker_height_m, 0.0)
@@ -227,21 +250,21 @@ class BulletWorld:
         self.visit_radius = _finite("visit_radius", visit_radius, 0.0)
 
         width, height = self.resolution
-        # Optical centres on the pan axes, left to right: y = +b, 0, −b.
-        self.camera_offsets = np.array([[0.0, self.baseline_m * (1 - c)] for c in range(len(_PAN_JOINTS))])
+        self.camera_offsets = rig.camera_offsets.copy()
         # TinyRenderer's principal point sits at (W/2, H/2 − 1) in OpenCV's pixel convention (notes).
-        intrinsics = Intrinsics.from_hfov(width, height, self.hfov_rad, cx=width / 2.0, cy=height / 2.0 - 1.0)
+        self._intrinsics = tuple(Intrinsics.from_hfov(width, height, c.fov_rad, cx=width / 2.0, cy=height / 2.0 - 1.0)
+                                 for c in rig.cameras)
         self.perception = Perception(
-            [PanCamera(intrinsics, tuple(o)) for o in self.camera_offsets],
+            [PanCamera(k, tuple(o)) for k, o in zip(self._intrinsics, self.camera_offsets)],
             MarkerDetector(marker, known_ids=scenario.marker_ids),
             scenario.marker_ids,
             self.bearing_sigma_rad,
         )
-        self._intrinsics = intrinsics
         self._rows = np.arange(height, dtype=np.float32)[:, None]
-        self._columns_left = intrinsics.cx - np.arange(width, dtype=np.float32)  # cx − u, px
-        vfov_deg = np.degrees(2.0 * np.arctan(np.tan(0.5 * self.hfov_rad) * height / width))
-        self._projection = pybullet.computeProjectionMatrixFOV(vfov_deg, width / height, _NEAR_M, _FAR_M)
+        self._projections = tuple(
+            pybullet.computeProjectionMatrixFOV(np.degrees(2.0 * np.arctan(np.tan(0.5 * c.fov_rad) * height / width)),
+                                                width / height, _NEAR_M, _FAR_M)  # takes the vertical FOV
+            for c in rig.cameras)
 
         self._files = tempfile.TemporaryDirectory(prefix="gazefg-bullet-")
         self._p = connect_direct()
@@ -290,15 +313,15 @@ class BulletWorld:
                                    normals=[[0.0, 0.0, 1.0]] * len(vertices), rgbaColor=list(_FLOOR_RGBA))
 
     def _load_robot(self) -> int:
-        # The shipped URDF has the default baseline; rewrite the pan joints' y for the configured one.
+        # The shipped URDF has the default 0.15 m baseline; put the pan joints where the rig has them.
         tree = ET.parse(resources.files("gazefg").joinpath("data/diffbot.urdf"))
         for joint in tree.getroot().iter("joint"):
             name = joint.get("name")
             if name in _PAN_JOINTS:
                 origin = joint.find("origin")
-                x, _, z = origin.get("xyz").split()
-                y = self.camera_offsets[_PAN_JOINTS.index(name), 1]
-                origin.set("xyz", f"{x} {y:.6f} {z}")
+                z = origin.get("xyz").split()[2]
+                x, y = self.camera_offsets[_PAN_JOINTS.index(name)]
+                origin.set("xyz", f"{x:.6f} {y:.6f} {z}")
         path = Path(self._files.name) / "diffbot.urdf"
         tree.write(path)
         return self._p.loadURDF(str(path), [0.0, 0.0, _WHEEL_RADIUS_M], flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
@@ -543,32 +566,33 @@ class BulletWorld:
 
     def _images(self) -> tuple[np.ndarray, ...]:
         """Every camera's image now, as configured (blur, noise): (H, W, 3) uint8 RGB each, rig order."""
-        return tuple(self._degrade(self._render(link)) for link in self._pans)
+        return tuple(self._degrade(self._render(c)) for c in range(len(self._pans)))
 
-    def _render(self, link: int) -> np.ndarray:
-        state = self._p.getLinkState(self._robot, link, computeForwardKinematics=True)
+    def _render(self, camera: int) -> np.ndarray:
+        """Camera ``camera``'s image (rig order) as rendered, (H, W, 3) uint8 RGB."""
+        state = self._p.getLinkState(self._robot, self._pans[camera], computeForwardKinematics=True)
         eye, orientation = np.array(state[4]), state[5]
         axes = np.array(pybullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
         view = pybullet.computeViewMatrix(eye, eye + axes[:, 0], axes[:, 2])  # look along x, z up
         width, height = self.resolution
         # shadow is passed every time: pybullet keeps the last value, and shadows cost ×7 (notes).
-        _, _, rgba, depth, _ = self._p.getCameraImage(width, height, view, self._projection, shadow=0,
+        _, _, rgba, depth, _ = self._p.getCameraImage(width, height, view, self._projections[camera], shadow=0,
                                                        renderer=pybullet.ER_TINY_RENDERER,
                                                        flags=pybullet.ER_NO_SEGMENTATION_MASK, **_LIGHT)
         rgb = np.ascontiguousarray(np.reshape(rgba, (height, width, 4))[:, :, :3])
         if self.floor == "plain":
-            self._paint_floor(rgb, np.reshape(depth, (height, width)), axes[2])
+            self._paint_floor(rgb, np.reshape(depth, (height, width)), axes[2], self._intrinsics[camera])
         return rgb
 
-    def _paint_floor(self, rgb: np.ndarray, depth: np.ndarray, up: np.ndarray) -> None:
+    def _paint_floor(self, rgb: np.ndarray, depth: np.ndarray, up: np.ndarray, k: Intrinsics) -> None:
         """Floor colour where nothing was drawn (depth at the far plane) and the view ray heads down.
 
         The ray through pixel (u, v) is (fx, cx − u, cy − v) in the camera's frame (x forward, y left,
         z up); with ``up`` the world's z axis in that frame, it heads down below the row
         v*(u) = cy + (up_x·fx + up_y·(cx − u)) / up_z — the horizon (the cameras stay upright, up_z > 0).
         """
-        k = self._intrinsics
-        horizon = k.cy + (up[0] * k.fx + up[1] * self._columns_left) / up[2]  # (W,), px
+        columns_left = k.cx - np.arange(k.width, dtype=np.float32)  # cx − u, px
+        horizon = k.cy + (up[0] * k.fx + up[1] * columns_left) / up[2]  # (W,), px
         first = int(np.clip(np.floor(horizon.min()) + 1, 0, rgb.shape[0]))
         below = (self._rows[first:] > horizon) & (depth[first:] >= 1.0)
         np.copyto(rgb[first:], _FLOOR_RGB, where=below[..., None])
