@@ -18,9 +18,8 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from ...rig import Rig
 from ...scenario import Scenario
-from ...sim.bullet import BulletWorld
+from ...sim.bullet import BulletWorld, robot_rig
 from ..devices import Frame
 from .dynamixel import DynamixelEmulator
 from .rosbridge import FakeRosbridge
@@ -61,8 +60,8 @@ class BulletCameras:
         self._bus, self._base = bus, base
         self._ids = tuple(servo_ids)
         self._offsets = np.asarray(true_offsets_rad, dtype=float)
-        # The world's rig only feeds the cone statistics it records beside each render; unused here.
-        self._world = BulletWorld(scenario, Rig.paper(), **world)
+        # The world builds its cameras from its rig: the pybullet robot's (0.15 m baseline).
+        self._world = BulletWorld(scenario, robot_rig(), **world)
         self._sequence = 0
         self.poses: list[np.ndarray] = []
         self.gazes_rad: list[np.ndarray] = []
