@@ -51,8 +51,7 @@ from gazefg.hw.mcaplog import RunLog
 from gazefg.hw.setup import build_mission, make_detector, make_world, marker_detector, open_devices
 from gazefg.loop import run_episode
 from gazefg.models import to_robot_frame
-from gazefg.rig import Rig
-from gazefg.sim.bullet import BulletWorld
+from gazefg.sim.bullet import BulletWorld, robot_rig
 
 from _common import write_json
 
@@ -99,7 +98,7 @@ def render(size: int, steps: int, dt: float) -> tuple[list[list[np.ndarray]], li
 
     scenario = load_scenario(SCENARIO)
     height = size * 3 // 4 if size == 640 else size
-    world = BulletWorld(scenario, Rig.paper(), resolution=[size, height])
+    world = BulletWorld(scenario, robot_rig(), resolution=[size, height])
     sets, poses = [], []
     try:
         for k in range(steps):

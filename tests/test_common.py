@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from gazefg.config import RigConfig
 from gazefg.estimators import ESTIMATORS, make_estimator
 from gazefg.policy import POLICIES, make_policy
 from gazefg.sim import WORLDS
@@ -10,6 +11,8 @@ from gazefg.testing import check_estimator, check_policy, check_world
 
 #: small, fast parameters for worlds whose defaults are expensive
 WORLD_TEST_PARAMS: dict[str, dict] = {"bullet": {"resolution": [160, 120], "distractors": 2}}
+#: the paper's rig with the cameras mounted apart (0.15 m), as a robot's must be (the bullet world's)
+WORLD_TEST_RIG = RigConfig(offsets_m=[[0.0, 0.15], [0.0, 0.0], [0.0, -0.15]]).build()
 
 
 @pytest.mark.parametrize("name", ESTIMATORS.names())
@@ -23,8 +26,8 @@ def test_policy_conforms(name, rig):
 
 
 @pytest.mark.parametrize("name", WORLDS.names())
-def test_world_conforms(name, paper_config, rig):
-    params = WORLD_TEST_PARAMS.get(name, {})
+def test_world_conforms(name, paper_config):
+    params, rig = WORLD_TEST_PARAMS.get(name, {}), WORLD_TEST_RIG
     check_world(lambda: WORLDS.make(name, paper_config.scenarios[0], rig=rig, control_cov=np.diag([0.01, 0.01]),
                                     dt=1.0, **params), rig)
 

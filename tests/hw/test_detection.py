@@ -14,9 +14,8 @@ from gazefg.hw.devices import Frame
 from gazefg.hw.emulators.cameras import bullet_intrinsics
 from gazefg.models import to_robot_frame
 from gazefg.perception import MarkerDetector
-from gazefg.rig import Rig
 from gazefg.scenario import scenario_from_dict
-from gazefg.sim.bullet import BulletWorld
+from gazefg.sim.bullet import BulletWorld, robot_rig
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -28,7 +27,7 @@ PANS = np.radians([8.0, 3.0, -4.0])
 
 
 def _render(width: int, height: int) -> list[np.ndarray]:
-    world = BulletWorld(SCENARIO, Rig.paper(), resolution=[width, height], distractors=0)
+    world = BulletWorld(SCENARIO, robot_rig(), resolution=[width, height], distractors=0)
     try:
         world.teleport(POSE, PANS)
         world.observe(PANS)
