@@ -6,8 +6,9 @@ cameras panned together by up to ±40°, the marker anywhere within ±15° of th
 world renders its three cameras and runs the perception pipeline. Against the true geometry it
 measures, per range bin: how often each camera decoded the marker, each camera's bearing error, and
 each stereo pair's range error (along the line of sight from the pair's midpoint) for the 0.15 m and
-0.30 m baselines, and the normalised error (NEES) of the stereo points under the covariance the
-pipeline declares.
+0.30 m baselines, and the normalised error (NEES) under the covariance the pipeline declares — of
+each stereo point, and of each sighting's points fused as the EKF fuses them (independent pieces
+of information); both are 2 when the declared noise is right.
 
 The bearing noise the world declares by default (``DEFAULT_BEARING_SIGMA_DEG``) comes from this
 script: the printed recommendation is the bearing error's 95th percentile / 1.96 over the ranges
@@ -55,7 +56,7 @@ def measure(world: BulletWorld, range_m: float, rng: np.random.Generator) -> dic
     true_bearings = np.arctan2(truth[1] - offsets[:, 1], truth[0] - offsets[:, 0])
     seen = result.seen[0]
     bearing_err = np.degrees(wrap_angle(result.bearings[0] - true_bearings))[seen]
-    stereo = []
+    stereo, information, weighted = [], np.zeros((2, 2)), np.zeros(2)
     for obs in result.observations:
         if obs.kind != "stereo":
             continue
@@ -67,7 +68,13 @@ def measure(world: BulletWorld, range_m: float, rng: np.random.Generator) -> dic
             "range_err_m": float(err @ sight),
             "nees": float(err @ np.linalg.solve(obs.noise, err)),
         })
-    return {"seen": seen.tolist(), "bearing_err_deg": bearing_err.tolist(), "stereo": stereo}
+        information += np.linalg.inv(obs.noise)
+        weighted += np.linalg.solve(obs.noise, obs.value)
+    fused = None
+    if stereo:  # the sighting's pairs combined: what an EKF update with all of them gives on a flat prior
+        err = np.linalg.solve(information, weighted) - truth
+        fused = float(err @ information @ err)
+    return {"seen": seen.tolist(), "bearing_err_deg": bearing_err.tolist(), "stereo": stereo, "fused_nees": fused}
 
 
 def rms(x) -> float:
@@ -106,8 +113,9 @@ def main() -> None:
           f"blur {args.blur:g} px, noise {args.noise:g}; {args.poses} poses per range, up to "
           f"{MAX_OFF_NORMAL_DEG:.0f}° off the plate normal ({elapsed:.0f} s)")
     print(f"{'range':>6} {'decoded':>8} {'bearing err [deg]':>19} {'range err 0.15 m [mm]':>23} "
-          f"{'range err 0.30 m [mm]':>23} {'stereo NEES':>12}")
-    print(f"{'[m]':>6} {'[%]':>8} {'rms':>9} {'max':>9} {'rms':>11} {'max':>11} {'rms':>11} {'max':>11} {'mean':>12}")
+          f"{'range err 0.30 m [mm]':>23} {'NEES per pair':>14} {'fused':>6}")
+    print(f"{'[m]':>6} {'[%]':>8} {'rms':>9} {'max':>9} {'rms':>11} {'max':>11} {'rms':>11} {'max':>11} {'mean':>14} "
+          f"{'mean':>6}")
     rows = []
     for r, samples in bins.items():
         decoded = np.mean([s for m in samples for s in m["seen"]])
@@ -116,15 +124,17 @@ def main() -> None:
         near = [1e3 * p["range_err_m"] for p in pairs if p["baseline_m"] < 0.2]
         far = [1e3 * p["range_err_m"] for p in pairs if p["baseline_m"] >= 0.2]
         nees = float(np.mean([p["nees"] for p in pairs])) if pairs else float("nan")
+        fused = [m["fused_nees"] for m in samples if m["fused_nees"] is not None]
+        fused_nees = float(np.mean(fused)) if fused else float("nan")
         row = {"range_m": r, "decoded": float(decoded), "bearing_rms_deg": rms(berr),
                "bearing_max_deg": float(np.max(np.abs(berr))) if berr else float("nan"),
                "range_rms_mm_015": rms(near), "range_max_mm_015": float(np.max(np.abs(near))) if near else float("nan"),
                "range_rms_mm_030": rms(far), "range_max_mm_030": float(np.max(np.abs(far))) if far else float("nan"),
-               "stereo_nees_mean": nees, "bearing_errors_deg": berr}
+               "stereo_nees_mean": nees, "fused_nees_mean": fused_nees, "bearing_errors_deg": berr}
         rows.append(row)
         print(f"{r:>6.1f} {100 * decoded:>8.0f} {row['bearing_rms_deg']:>9.4f} {row['bearing_max_deg']:>9.4f} "
               f"{row['range_rms_mm_015']:>11.1f} {row['range_max_mm_015']:>11.1f} {row['range_rms_mm_030']:>11.1f} "
-              f"{row['range_max_mm_030']:>11.1f} {nees:>12.2f}")
+              f"{row['range_max_mm_030']:>11.1f} {nees:>14.2f} {fused_nees:>6.2f}")
     reliable = [row for row in rows if row["decoded"] >= 0.8]
     errors = np.abs([e for row in reliable for e in row["bearing_errors_deg"]])
     if len(errors):
@@ -133,7 +143,7 @@ def main() -> None:
         ranges = ", ".join(f"{row['range_m']:g}" for row in reliable)
         print(f"bearing error over the ranges decoded ≥ 80 % ({ranges} m): rms {rms(errors):.4f}°, 95th percentile "
               f"{p95:.4f}° → σβ ≈ {recommended:.4f}° (the world declares {DEFAULT_BEARING_SIGMA_DEG}° by default; "
-              f"stereo NEES is 2 when they agree)")
+              f"NEES is 2 when they agree)")
     else:
         recommended = float("nan")
         print("no range bin was decoded in ≥ 80 % of the images: no σβ recommendation")

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from gazefg.errors import ConfigError
-from gazefg.perception import Intrinsics, MarkerDetector, PanCamera, marker_pattern, triangulate
+from gazefg.estimators import make_estimator
+from gazefg.perception import Intrinsics, MarkerDetector, PanCamera, Perception, marker_pattern, triangulate
 from gazefg.perception.detect import quad_centre
 
 
@@ -132,3 +133,36 @@ def test_rays_that_do_not_meet_in_front_give_no_point():
     origins = np.array([[0.0, 0.15], [0.0, -0.15]])
     assert triangulate(origins, np.array([0.0, 0.0]), 1e-3) is None  # parallel
     assert triangulate(origins, np.array([0.1, -0.1]), 1e-3) is None  # they diverge: cross behind the cameras
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_the_stereo_pairs_of_a_sighting_fuse_to_what_its_bearings_say(k):
+    """2000 synthetic sightings of a landmark by k cameras, each bearing with noise σ: the paper's EKF
+    given all the sighting's pairs (on a flat prior) ends with NEES ≈ 2, a consistent 2-D estimate.
+    The k(k − 1)/2 pairs share the k bearings; at the triangulation's own covariance, fused as
+    independent, the NEES is 2·(k − 1) — 4 for three cameras."""
+    sigma = np.radians(0.05)
+    offsets = np.array([[0.0, 0.15], [0.0, 0.0], [0.0, -0.15]])
+    intrinsics = Intrinsics.from_hfov(640, 480, np.radians(50.0))
+    perception = Perception([PanCamera(intrinsics, tuple(o)) for o in offsets], MarkerDetector("qr"), [0], sigma)
+    rng = np.random.default_rng(7)
+    nees = []
+    for _ in range(2000):
+        truth = rng.uniform([1.0, -0.8], [3.0, 0.8])
+        bearings = np.full((1, 3), np.nan)
+        true_bearings = np.arctan2(truth[1] - offsets[:k, 1], truth[0] - offsets[:k, 0])
+        bearings[0, :k] = true_bearings + sigma * rng.standard_normal(k)
+        observations, rejected = perception.observations(bearings)
+        assert rejected == 0 and [o.kind for o in observations] == ["stereo"] * (k * (k - 1) // 2)
+        belief = make_estimator("ekf", (truth + 1.0)[None], 1e4 * np.eye(2)[None], control_cov=np.zeros((2, 2)))
+        belief.update(observations)
+        means, covs = belief.landmarks()
+        error = means[0] - truth
+        nees.append(error @ np.linalg.solve(covs[0], error))
+    assert np.mean(nees) == pytest.approx(2.0, abs=0.2)  # standard error 2/√2000 = 0.045
+
+
+def test_perception_needs_one_bearing_column_per_camera():
+    camera = PanCamera(Intrinsics.from_hfov(640, 480, np.radians(50.0)), (0.0, 0.0))
+    with pytest.raises(ConfigError, match=r"bearings must be \(landmarks, 1 cameras\), got shape \(2, 3\)"):
+        Perception([camera], MarkerDetector("qr"), [0, 1], 1e-3).observations(np.zeros((2, 3)))

@@ -3,6 +3,15 @@
 The same rule as the rig's (``Rig.observation_plan``), applied to what the detector found rather
 than to cones: a landmark decoded by two or more cameras gives one triangulated stereo point per
 camera pair; decoded by exactly one camera it gives that camera's bearing.
+
+The pairs of one landmark are not independent: k cameras give k(k − 1)/2 points from the same k
+bearings, each bearing in k − 1 of them. Each pair's point carries the information of its two
+bearings, so the pairs together carry every bearing's k − 1 times; an estimator that fuses them as
+independent (as the paper's EKF does) would be k − 1 times too confident — twice, with three
+cameras. Each pair's covariance is therefore the triangulation's times (k − 1): to first order the
+pairs of a landmark then fuse to exactly what its k bearings say (the fused mean is unchanged; it is
+the best linear estimate either way). A pair whose rays do not meet is dropped without changing the
+others' factor, which leaves them slightly cautious.
 """
 
 from __future__ import annotations
@@ -50,7 +59,8 @@ class Perception:
         marker_ids: the id on each landmark's marker, in landmark order (``Scenario.marker_ids``).
         bearing_sigma_rad: standard deviation of one camera's bearing to a marker centre, rad. A
             bearing observation gets variance σ²; a stereo point gets σ² propagated through the
-            triangulation (range error grows with the square of the range).
+            triangulation (range error grows with the square of the range), times k − 1 when k
+            cameras decoded the landmark (see the module's docstring).
     """
 
     def __init__(self, cameras: Sequence[PanCamera], detector: MarkerDetector, marker_ids: Sequence[int],
@@ -83,16 +93,27 @@ class Perception:
                 j = self.landmark_of.get(det.marker_id)
                 if j is not None:  # the detector's own id set may be wider than the scenario's
                     bearings[j, c] = camera.bearing(det.centre[0], pan_rad[c])
-        seen = ~np.isnan(bearings)
-        observations, rejected = self._observations(bearings, seen)
-        return PerceptionResult(observations, reports, seen, bearings, rejected)
+        observations, rejected = self.observations(bearings)
+        return PerceptionResult(observations, reports, ~np.isnan(bearings), bearings, rejected)
 
-    def _observations(self, bearings: np.ndarray, seen: np.ndarray) -> tuple[list[Observation], int]:
+    def observations(self, bearings: np.ndarray) -> tuple[list[Observation], int]:
+        """The rig's rule applied to measured bearings: the observations, in landmark order, and the
+        number of camera pairs whose rays did not meet in front of both cameras.
+
+        Args:
+            bearings: robot-frame bearing of each landmark from each camera, NaN where the camera
+                did not decode it, shape (N, C), rad.
+        """
+        bearings = np.asarray(bearings, dtype=float)
+        if bearings.ndim != 2 or bearings.shape[1] != len(self.cameras):
+            raise ConfigError(f"bearings must be (landmarks, {len(self.cameras)} cameras), got shape {bearings.shape}",
+                              key="bearings")
         var = self.bearing_sigma_rad**2
         out: list[Observation] = []
         rejected = 0
-        for j in range(len(bearings)):
-            for kind, cams in Rig.observation_plan(seen[j]):
+        for j, seen in enumerate(~np.isnan(bearings)):
+            shared = int(seen.sum()) - 1  # pairs each bearing is in (stereo: k − 1 ≥ 1)
+            for kind, cams in Rig.observation_plan(seen):
                 origins = np.array([self.cameras[c].offset_m for c in cams], dtype=float)
                 if kind == "bearing":
                     out.append(Observation(j, "bearing", bearings[j, list(cams)], np.array([[var]]), cams, origins[0]))
@@ -101,5 +122,5 @@ class Perception:
                 if point is None:
                     rejected += 1
                 else:
-                    out.append(Observation(j, "stereo", point[0], point[1], cams))
+                    out.append(Observation(j, "stereo", point[0], shared * point[1], cams))
         return out, rejected
