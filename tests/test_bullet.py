@@ -139,12 +139,26 @@ def test_mirrored_aruco_texture_is_not_decoded():
         world.close()
 
 
-def test_an_id_not_in_the_scenario_is_counted_unknown(world640):
-    pans = np.zeros(3)
-    world640.teleport(looking_at(TWO.landmarks[0], 2.0, 0.0, 180.0, 0.0, 0.0), pans)
-    world640.observe(pans)
-    report = MarkerDetector("qr", known_ids=[5]).detect(world640.last_frame.images[1])
-    assert report.detections == () and report.unknown == ("23",)
+def test_a_marker_id_not_in_the_scenario_gives_no_observation():
+    """A plate carrying id 99 beside landmark 1 (id 23): the world's detector counts it unknown; a
+    detector that accepts any id decodes it, and the world's id → landmark map drops it."""
+    world = BulletWorld(TWO, robot_rig(), distractors=0)
+    try:
+        world._add_plate(np.array([2.0, 0.6]), np.pi, 99)  # facing the robot, 17° left of landmark 1
+        pans = np.zeros(3)
+        world.teleport(np.array([0.0, 0.0, 0.0]), pans)
+        observations = world.observe(pans)
+        assert world.step_info()["det_unknown"] == 3 and world.step_info()["det_markers"] == 3
+        assert [r.unknown for r in world.last_frame.result.reports] == [("99",)] * 3
+        assert {o.landmark for o in observations} == {0}
+        world.perception.detector = MarkerDetector("qr")  # any id
+        observations = world.observe(pans)
+        result = world.last_frame.result
+        assert all(sorted(d.marker_id for d in r.detections) == [23, 99] for r in result.reports)
+        assert result.seen.tolist() == [[True] * 3, [False] * 3]
+        assert {o.landmark for o in observations} == {0} and len(observations) == 3
+    finally:
+        world.close()
 
 
 def test_pans_are_rate_limited_and_bearings_use_the_measured_angle():

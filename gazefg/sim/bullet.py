@@ -51,7 +51,7 @@ from ..types import Control, Observation
 from ..world import Truth, VisitTracker
 from ._pybullet import connect_direct, pybullet
 
-__all__ = ["BulletWorld", "Frame", "robot_rig", "DEFAULT_BEARING_SIGMA_DEG", "FLOORS"]
+__all__ = ["BulletWorld", "BulletFrame", "robot_rig", "DEFAULT_BEARING_SIGMA_DEG", "FLOORS"]
 
 #: Per-camera bearing noise the estimator is told, deg: the pipeline's measured bearing error at
 #: 640×480 (``bench/perception.py``, README), rounded up to cover its tail.
@@ -87,8 +87,9 @@ _FLOOR_RGB = np.array([147, 147, 134], dtype=np.uint8)
 
 
 @dataclass(frozen=True, eq=False)
-class Frame:
-    """One step's images and what perception made of them (kept for figures and inspection).
+class BulletFrame:
+    """One observation's images and what perception made of them (kept for figures and inspection;
+    not :class:`gazefg.hw.devices.Frame`, which is one camera's image).
 
     Attributes:
         images: one RGB image per camera, (H, W, 3) uint8, as the detector saw it (blur/noise applied).
@@ -269,7 +270,7 @@ class BulletWorld:
         self._files = tempfile.TemporaryDirectory(prefix="gazefg-bullet-")
         self._p = connect_direct()
         self._build_scene()
-        self.last_frame: Frame | None = None
+        self.last_frame: BulletFrame | None = None
         self.reset(0)
 
     # --- the scene -------------------------------------------------------------------------------
@@ -463,7 +464,7 @@ class BulletWorld:
         result = self.perception.process(images, pan)
         t_perception = time.perf_counter() - tic
         cone = self.rig.visible(to_robot_frame(self.scenario.landmarks, self._pose()), gaze)
-        self.last_frame = Frame(images, gaze, pan, moving, cone, result)
+        self.last_frame = BulletFrame(images, gaze, pan, moving, cone, result)
         self._info = self._stats(self.last_frame, 1e3 * t_render, 1e3 * t_perception)
         return result.observations
 
@@ -605,7 +606,7 @@ class BulletWorld:
             image = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
         return image
 
-    def _stats(self, frame: Frame | None, t_render_ms: float, t_perception_ms: float) -> dict[str, float | int]:
+    def _stats(self, frame: BulletFrame | None, t_render_ms: float, t_perception_ms: float) -> dict[str, float | int]:
         if frame is None:
             n, c = self.scenario.n_landmarks, len(self._pans)
             seen = cone = np.zeros((n, c), dtype=bool)

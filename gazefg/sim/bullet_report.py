@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 
 from ..files import csv_text, write_atomic  # noqa: E402
 from ..report import Results  # noqa: E402
-from .bullet import Frame  # noqa: E402
+from .bullet import BulletFrame  # noqa: E402
 
 __all__ = ["detector_table", "write_detector_table", "image_strip", "DETECTOR_HEADERS"]
 
@@ -87,7 +87,7 @@ def write_detector_table(results: Results, rows: list[dict[str, Any]]) -> list[P
     return [folder / "detector.csv", folder / "detector.md"]
 
 
-def image_strip(frames: list[tuple[int, str, Frame]], camera_names: tuple[str, ...], marker_ids: tuple[int, ...],
+def image_strip(frames: list[tuple[int, str, BulletFrame]], camera_names: tuple[str, ...], marker_ids: tuple[int, ...],
                 title: str, path: Path) -> Path:
     """The three camera views at each of ``frames`` — (step, mode, frame) — one row per step.
 
