@@ -17,7 +17,11 @@ What differs from the kinematic world, on purpose:
   The robot drives an arc, while the estimator's model moves forward then turns: the encoders' arc
   is turned into (v, ω) by the model's inverse (:func:`gazefg.models.control_between`), and what
   the model cannot reproduce — the arc's sideways offset, ``≈ v·dt·ω·dt/2``, 3 cm at 0.1 m/s and
-  0.6 rad/s — is left to Q, as on the real robot.
+  0.6 rad/s — is left to Q, as on the real robot. The estimator still predicts with Q as its process
+  noise (``World.apply`` returns a control, not its uncertainty): its means follow the measured
+  motion, its covariances grow as if the motion were unmeasured.
+- The cameras are the rig's: their positions and angle of view come from it (``[rig].offsets_m``,
+  ``[rig].fov_deg``), so the reward's cones and the rendered cameras are the same cameras.
 - Bearings use each camera's *measured* pan angle, and an image taken while a camera still moves
   is flagged.
 
