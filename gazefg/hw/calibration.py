@@ -1,9 +1,9 @@
 """The two calibrations a robot needs before a first run, and writing them into the robot config.
 
 - Pan zero offsets: with a marker placed at a known point ahead of the robot, each pan is turned until
-  the marker (found and decoded by the robot's detector) sits on its camera's optical axis (its
-  direction from the calibrated intrinsics is zero); the shaft angle then, minus the direction from
-  the pan axis to the marker, is the servo's offset.
+  the marker (found and decoded by the robot's detector) sits within a few servo units of its camera's
+  optical axis (its direction from the calibrated intrinsics); the shaft angle read at rest, plus
+  that residual direction, minus the direction from the pan axis to the marker, is the servo's offset.
 - Intrinsics: ``cv2.calibrateCamera`` on chessboard views.
 """
 
@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import re
-import time
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from dataclasses import replace
@@ -23,6 +22,7 @@ import numpy as np
 from ..errors import ConfigError, DeviceError
 from .config import RobotConfig
 from .devices import Cameras, PanReading, PanServos
+from .dynamixel import UNIT_RAD
 
 __all__ = ["calibrate_pans", "calibrate_pan_offsets", "calibrate_intrinsics", "set_camera_key", "Locator"]
 
@@ -32,30 +32,39 @@ Locator = Callable[[int, np.ndarray], "float | None"]
 
 
 def _at_rest(pans: PanServos, timeout_s: float) -> PanReading:
-    """Wait until the pans are settled *and* no longer moving: the angle read must be the one the next
-    frame is taken at, not one within the settle tolerance of it."""
-    reading, _ = pans.wait_settled(timeout_s)
-    deadline = time.monotonic() + timeout_s
-    while reading.moving.any() and time.monotonic() < deadline:
-        time.sleep(0.01)
-        reading = pans.read()
+    """The pans' reading once settled (within tolerance and no longer moving); an error if they do not
+    come to rest in ``timeout_s`` — an angle read while moving is not the one the frame is taken at."""
+    reading, settled = pans.wait_settled(timeout_s)
+    if not settled:
+        off = np.rad2deg(np.abs(reading.positions_rad - reading.goal_rad))
+        raise DeviceError(f"pan servos did not come to rest within {timeout_s:g} s (off by "
+                          f"{', '.join(f'{v:.2f}°' for v in off)}); is a mount blocked?")
     return reading
 
 
 def calibrate_pans(pans: PanServos, cameras: Cameras, locate: Locator, mounts_m: Sequence[Sequence[float]],
-                   marker_m: Sequence[float], tolerance_rad: float = 1e-3, max_iterations: int = 8,
+                   marker_m: Sequence[float], tolerance_rad: float = 2 * UNIT_RAD, max_iterations: int = 8,
                    timeout_s: float = 1.0) -> np.ndarray:
     """Zero offsets (C,), rad, of pans whose driver currently applies no offset.
+
+    Each camera's offset is ``shaft − wanted + error``: the shaft angle read at rest, the direction
+    ``wanted`` from its pan axis to the marker, and the marker's residual direction ``error`` off the
+    optical axis at that shaft angle. The pans are turned until ``|error| ≤ tolerance_rad`` (the
+    intrinsics are best near the image centre), which must be at least 2 servo units: a shaft
+    steps by one unit (0.088°), so a finer aim may never be reached.
 
     Args:
         pans, cameras: the devices (pans opened with zero offsets: gaze = shaft angle).
         locate: finds the marker in an image (see :data:`Locator`).
         mounts_m: pan-axis position of each camera, robot frame, m.
         marker_m: where the marker stands, robot frame, m.
-        tolerance_rad: a camera is done when the marker is this close to its optical axis.
+        tolerance_rad: a camera is done when the marker is this close to its optical axis, rad.
     """
+    if tolerance_rad < 2 * UNIT_RAD:
+        raise ConfigError(f"pan calibration tolerance {np.rad2deg(tolerance_rad):.3f}° is below 2 servo units "
+                          f"({np.rad2deg(2 * UNIT_RAD):.3f}°): the shaft cannot be aimed that finely")
     wanted = np.array([math.atan2(marker_m[1] - m[1], marker_m[0] - m[0]) for m in mounts_m])
-    shaft = wanted.copy()
+    shaft, offsets = wanted.copy(), np.zeros(len(wanted))
     done = np.zeros(len(shaft), dtype=bool)
     for _ in range(max_iterations):
         pans.command(shaft)
@@ -68,10 +77,11 @@ def calibrate_pans(pans: PanServos, cameras: Cameras, locate: Locator, mounts_m:
             if error is None:
                 raise DeviceError(f"camera {getattr(cameras, 'names', range(len(frames)))[k]}: no marker seen at "
                                   f"pan {np.rad2deg(reading.positions_rad[k]):.1f}°; place it at {list(marker_m)} m")
+            offsets[k] = reading.positions_rad[k] + error - wanted[k]
             shaft[k] = reading.positions_rad[k] + error
             done[k] = abs(error) <= tolerance_rad
         if done.all():
-            return _at_rest(pans, timeout_s).positions_rad - wanted
+            return offsets
     raise DeviceError(f"pan calibration did not converge in {max_iterations} iterations (cameras "
                       f"{np.flatnonzero(~done).tolist()}); is the marker steady and in view?")
 

@@ -2,7 +2,10 @@
 
 One servo per camera. At start: ping every id, clear torque, set position mode and the position
 limits of the configured gaze range, enable torque. Each step: all goals in one sync write, then
-present positions (with each servo's hardware-error byte) in one sync read until settled.
+present positions (with each servo's hardware-error byte and moving flag) in one sync read until
+settled — within tolerance of the goal *and* no longer moving, so the angle read is the one the next
+frame is taken at. A failing serial port (the USB adapter unplugged: pyserial's ``SerialException``)
+is a :class:`~gazefg.errors.DeviceError` naming the port and, where one servo was addressed, its id.
 
 Angles: the gaze of camera j is ``θ_j = (units − 2048)·2π/4096 − offset_j`` (rad, counter-clockwise
 from the robot's x axis); ``offset_j`` is the calibrated shaft angle at which the camera looks
@@ -11,8 +14,9 @@ straight ahead (``gazefg calibrate-pan``).
 
 from __future__ import annotations
 
+import termios
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,10 +24,14 @@ import numpy as np
 from ..errors import ConfigError, DeviceError
 from .devices import PanCommand, PanReading
 
-__all__ = ["ADDR", "UNITS_PER_TURN", "CENTER_UNITS", "DynamixelPans", "hardware_error_text"]
+__all__ = ["ADDR", "UNITS_PER_TURN", "CENTER_UNITS", "UNIT_RAD", "DynamixelPans", "hardware_error_text"]
 
 UNITS_PER_TURN = 4096
 CENTER_UNITS = 2048  # 0 rad
+UNIT_RAD = 2 * np.pi / UNITS_PER_TURN  # one position unit, the servo's resolution (0.088°)
+# What a failing port raises inside the SDK: pyserial's SerialException is an OSError; tcflush on a
+# vanished device raises termios.error.
+_SERIAL_ERRORS = (OSError, termios.error)
 
 
 @dataclass(frozen=True)
@@ -70,7 +78,7 @@ class DynamixelPans:
         gaze_min_rad, gaze_max_rad: gaze range; commands outside are clamped, and the servos'
             own position limits are set to it as a second guard.
         baudrate: bus speed, bit/s.
-        tolerance_rad: a pan is settled when within this of its goal.
+        tolerance_rad: a pan is settled when within this of its goal and no longer moving.
         settle_timeout_s: default bound on :meth:`wait_settled`.
     """
 
@@ -97,7 +105,7 @@ class DynamixelPans:
             opened = self._port.openPort()
         except Exception as exc:  # pyserial raises SerialException (an OSError) for a missing device
             raise DeviceError(f"pan servos on {self.port_name}: cannot open the port ({exc})") from None
-        if not opened or not self._port.setBaudRate(int(baudrate)):
+        if not opened or not self._bus("setting the baud rate", self._port.setBaudRate, int(baudrate)):
             raise DeviceError(f"pan servos on {self.port_name}: cannot open at {baudrate} bit/s")
         try:
             self._setup()
@@ -126,7 +134,7 @@ class DynamixelPans:
         self._sync_write.clearParam()
         for dxl_id, units in zip(self.ids, self.to_units(goal)):
             self._sync_write.addParam(dxl_id, int(units).to_bytes(4, "little", signed=True))
-        result = self._sync_write.txPacket()
+        result = self._bus("goal sync write", self._sync_write.txPacket)
         if result != self._sdk.COMM_SUCCESS:
             raise DeviceError(f"pan servos on {self.port_name}: goal sync write failed "
                               f"({self._packets.getTxRxResult(result)})")
@@ -134,7 +142,7 @@ class DynamixelPans:
         return PanCommand(goal_rad=goal, clamped=~np.isclose(goal, wanted))
 
     def read(self) -> PanReading:
-        result = self._sync_read.txRxPacket()
+        result = self._bus("position sync read", self._sync_read.txRxPacket)
         if result != self._sdk.COMM_SUCCESS:
             self._name_the_silent_servo(result)
         units, moving = [], []
@@ -154,7 +162,8 @@ class DynamixelPans:
         deadline = time.monotonic() + (self.settle_timeout_s if timeout_s is None else timeout_s)
         while True:
             reading = self.read()
-            if np.all(np.abs(reading.positions_rad - reading.goal_rad) <= self.tolerance_rad):
+            near = np.abs(reading.positions_rad - reading.goal_rad) <= self.tolerance_rad
+            if np.all(near & ~reading.moving):
                 return reading, True
             if time.monotonic() >= deadline:
                 return reading, False
@@ -168,18 +177,19 @@ class DynamixelPans:
         failed = []
         try:
             for dxl_id in self.ids:
-                result, _ = self._packets.write1ByteTxRx(self._port, dxl_id, ADDR.torque_enable, 0)
+                result, _ = self._bus("torque off", self._packets.write1ByteTxRx, self._port, dxl_id,
+                                      ADDR.torque_enable, 0, dxl_id=dxl_id)
                 if result != self._sdk.COMM_SUCCESS:
                     failed.append(dxl_id)
         finally:
-            self._port.closePort()
+            self._bus("closing the port", self._port.closePort)
         if failed:
             raise DeviceError(f"pan servos {failed} on {self.port_name}: torque-off got no answer")
 
     # --- internals -----------------------------------------------------------------------------------
     def _setup(self) -> None:
         for dxl_id in self.ids:
-            model, result, error = self._packets.ping(self._port, dxl_id)
+            model, result, error = self._bus("ping", self._packets.ping, self._port, dxl_id, dxl_id=dxl_id)
             if result != self._sdk.COMM_SUCCESS:
                 raise DeviceError(f"pan servo id {dxl_id} on {self.port_name}: no answer to ping "
                                   f"({self._packets.getTxRxResult(result)}); check id, cable, power and baud rate")
@@ -197,15 +207,27 @@ class DynamixelPans:
             self._write(dxl_id, ADDR.min_position_limit, int(low[k]), 4)
             self._write(dxl_id, ADDR.torque_enable, 1, 1)
 
+    def _bus(self, what: str, call: Callable, *args, dxl_id: int | None = None):
+        """``call(*args)``, one SDK transaction; a failing serial port becomes a DeviceError naming the
+        port (and the servo addressed, if one was)."""
+        try:
+            return call(*args)
+        except _SERIAL_ERRORS as exc:
+            who = f"pan servo id {dxl_id}" if dxl_id is not None else f"pan servos {list(self.ids)}"
+            raise DeviceError(f"{who} on {self.port_name}: {what}: serial port failed ({exc}); "
+                              "is the bus adapter still connected?") from None
+
     def _read(self, dxl_id: int, address: int, size: int) -> int:
         read = {1: self._packets.read1ByteTxRx, 4: self._packets.read4ByteTxRx}[size]
-        value, result, error = read(self._port, dxl_id, address)
+        value, result, error = self._bus(f"read of address {address}", read, self._port, dxl_id, address,
+                                         dxl_id=dxl_id)
         self._check(dxl_id, result, error, f"read of address {address}")
         return int(value)
 
     def _write(self, dxl_id: int, address: int, value: int, size: int) -> None:
         write = {1: self._packets.write1ByteTxRx, 4: self._packets.write4ByteTxRx}[size]
-        result, error = write(self._port, dxl_id, address, value)
+        result, error = self._bus(f"write to address {address}", write, self._port, dxl_id, address, value,
+                                  dxl_id=dxl_id)
         self._check(dxl_id, result, error, f"write of {value} to address {address}")
 
     def _check(self, dxl_id: int, result: int, error: int, what: str) -> None:
@@ -219,7 +241,7 @@ class DynamixelPans:
     def _name_the_silent_servo(self, result: int) -> None:
         """A failed sync read says only that the chain broke; ping each servo to say which one."""
         for dxl_id in self.ids:
-            _, ping, _ = self._packets.ping(self._port, dxl_id)
+            _, ping, _ = self._bus("ping", self._packets.ping, self._port, dxl_id, dxl_id=dxl_id)
             if ping != self._sdk.COMM_SUCCESS:
                 raise DeviceError(f"pan servo id {dxl_id} on {self.port_name}: stopped answering "
                                   f"({self._packets.getTxRxResult(ping)})")

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from gazefg.errors import ConfigError
 from gazefg.hw.calibration import calibrate_intrinsics, calibrate_pans, set_camera_key
 from gazefg.hw.devices import Frame
 
@@ -56,14 +57,18 @@ def test_pan_offsets_are_found_by_centring_the_marker(servo_bus):
     true_offsets = np.deg2rad([3.0, -2.0, 5.5])
     mounts = [(0.0, 0.075), (0.0, 0.0), (0.0, -0.075)]
     marker = (2.0, 0.0)
-    pans = DynamixelPans(servo_bus.port, (1, 2, 3), tolerance_rad=np.deg2rad(0.05))
+    pans = DynamixelPans(servo_bus.port, (1, 2, 3))
     try:
         offsets = calibrate_pans(pans, _BarCameras(servo_bus, true_offsets, mounts, marker), _bar_direction,
-                                 mounts, marker, tolerance_rad=np.deg2rad(0.1))
+                                 mounts, marker)
+        with pytest.raises(ConfigError, match=r"tolerance 0\.100° is below 2 servo units \(0\.176°\)"):
+            calibrate_pans(pans, _BarCameras(servo_bus, true_offsets, mounts, marker), _bar_direction, mounts,
+                           marker, tolerance_rad=np.deg2rad(0.1))
     finally:
         pans.close()
-    # one servo unit is 0.088°: the offsets are recovered to about that
-    np.testing.assert_allclose(np.rad2deg(offsets), np.rad2deg(true_offsets), atol=0.2)
+    # The shaft stops on whole servo units (0.088°), off the marker by up to 2 of them; the residual the
+    # camera sees is part of the offset, so it is recovered to the bar's sub-pixel centroid, well below a unit.
+    np.testing.assert_allclose(np.rad2deg(offsets), np.rad2deg(true_offsets), atol=0.01)
 
 
 def test_calibrate_pan_decodes_the_marker_in_rendered_frames_and_recovers_the_offsets(tmp_path, servo_bus, rosbridge):
@@ -117,8 +122,6 @@ def test_intrinsics_from_chessboard_views_recover_the_camera_matrix():
 
 
 def test_too_few_chessboard_views_is_an_error():
-    from gazefg.errors import ConfigError
-
     with pytest.raises(ConfigError, match=r"found in 0 of 2 images; at least 3"):
         calibrate_intrinsics([np.zeros((H, W), np.uint8)] * 2, (9, 6), 0.03)
 

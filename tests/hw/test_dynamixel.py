@@ -10,7 +10,7 @@ import pytest
 pytest.importorskip("dynamixel_sdk")
 
 from gazefg.errors import DeviceError  # noqa: E402
-from gazefg.hw.dynamixel import ADDR, DynamixelPans, UNITS_PER_TURN  # noqa: E402
+from gazefg.hw.dynamixel import ADDR, UNIT_RAD, UNITS_PER_TURN, DynamixelPans  # noqa: E402
 from gazefg.hw.emulators.dynamixel import DynamixelEmulator, crc16  # noqa: E402
 
 pytestmark = pytest.mark.timeout(60)
@@ -84,6 +84,23 @@ def test_settling_is_bounded_by_its_timeout():
             pans.close()
 
 
+def test_settled_means_within_tolerance_and_no_longer_moving():
+    # At 1 rad/s a pan is inside a 1° tolerance ~17 ms before it stops: the reading taken then is up to
+    # 1° short of where the shaft comes to rest, and the frame grabbed next is taken there.
+    with DynamixelEmulator(ids=IDS, speed_rad_s=1.0) as slow:
+        pans = DynamixelPans(slow.port, IDS, tolerance_rad=np.deg2rad(1.0))
+        try:
+            goal = np.deg2rad([20.0, -10.0, 0.0])
+            pans.command(goal)
+            reading, settled = pans.wait_settled(2.0)
+            assert settled and not reading.moving.any()
+            # the angle read is where the shaft is (and stays), to the servo's one-unit resolution
+            np.testing.assert_allclose(reading.positions_rad, slow.angles_rad(IDS), atol=UNIT_RAD)
+            np.testing.assert_allclose(reading.positions_rad, goal, atol=UNIT_RAD)
+        finally:
+            pans.close()
+
+
 def test_a_servo_that_stops_answering_is_named_with_its_port(bus):
     pans = DynamixelPans(bus.port, IDS)
     try:
@@ -103,6 +120,19 @@ def test_a_hardware_error_is_read_and_reported(bus):
             pans.read()
     finally:
         pans.close()
+
+
+def test_a_bus_adapter_pulled_out_mid_run_is_a_device_error_naming_the_port(bus):
+    pans = DynamixelPans(bus.port, IDS)
+    try:
+        pans.command(np.deg2rad([10.0, 0.0, 0.0]))
+        bus.unplug()  # the pty's master side closes: pyserial's reads and writes fail from now on
+        with pytest.raises(DeviceError, match=rf"pan servos \[1, 2, 3\] on {bus.port}: position sync read: "
+                                              r"serial port failed \(.*\); is the bus adapter still connected"):
+            pans.read()
+    finally:
+        with pytest.raises(DeviceError, match=rf"pan servo id 1 on {bus.port}: torque off: serial port failed"):
+            pans.close()
 
 
 def test_a_missing_servo_or_port_is_rejected_at_start(bus):

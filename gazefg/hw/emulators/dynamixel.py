@@ -4,7 +4,8 @@ The SDK opens the pty's slave side as if it were a USB2Dynamixel adapter; this e
 the master side with real status packets (CRC-16, byte stuffing). It implements what a pan mount
 uses — ping, read, write, sync read, sync write, reboot — over an XL430 control table, and moves each
 servo toward its goal at a configured speed while torque is on. Faults can be injected: a servo that
-stops answering (a cut cable, a brown-out) and a hardware-error status (overload, overheating).
+stops answering (a cut cable, a brown-out), a hardware-error status (overload, overheating), and
+the bus adapter pulled out (the host's serial port fails).
 
 Example::
 
@@ -132,10 +133,13 @@ class DynamixelEmulator:
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
         for fd in (self._master, self._slave):
+            if fd is None:
+                continue
             try:
                 os.close(fd)
             except OSError:
                 pass
+        self._master = self._slave = None
 
     def __enter__(self) -> DynamixelEmulator:
         return self.start()
@@ -162,6 +166,15 @@ class DynamixelEmulator:
         """Make servo ``dxl_id`` stop answering (or answer again)."""
         with self._lock:
             self._servos[dxl_id].silent = silent
+
+    def unplug(self) -> None:
+        """Pull the USB adapter out: the emulator stops and the pty's master side closes, so the host's
+        port fails from now on (pyserial raises ``SerialException``, as for a vanished device)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        os.close(self._master)
+        self._master = None  # never closed twice: the number may belong to another file by then
 
     def hardware_error(self, dxl_id: int, bits: int) -> None:
         """Raise hardware-error ``bits`` (address 70) on ``dxl_id``; like the real servo, it drops torque."""
