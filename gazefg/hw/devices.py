@@ -104,8 +104,9 @@ class Base(Protocol):
         """Command ``control`` until the monotonic time ``until_s``; if no new command arrives by then,
         the base is sent zero velocity (the watchdog)."""
 
-    def stop(self) -> None:
-        """Send zero velocity now."""
+    def stop(self) -> bool:
+        """Send zero velocity now; whether it went out (``False``: the link is down, and only the base's
+        own command timeout can stop it)."""
 
     def odometry(self) -> OdomSample | None:
         """The latest odometry, or ``None`` if none has arrived yet."""
@@ -115,4 +116,4 @@ class Base(Protocol):
         """Whether commands can reach the base now."""
 
     def close(self) -> None:
-        """Stop the base and disconnect."""
+        """Stop the base and disconnect (a DeviceError if the zero command could not go out)."""

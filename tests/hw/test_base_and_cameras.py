@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 
 import numpy as np
@@ -23,17 +24,24 @@ def _wait(predicate, timeout_s=5.0):
     return predicate()
 
 
-def test_watchdog_sends_zero_when_a_lease_runs_out(rosbridge):
+def test_watchdog_repeats_the_command_through_its_lease_then_sends_zero(rosbridge):
     from gazefg.hw.rosbridge import RosbridgeBase
 
-    base = RosbridgeBase("127.0.0.1", rosbridge.port, stamped=False)
+    # The lease (0.8 s) outlasts the fake base's own command timeout (0.5 s): only the repeats keep it driving.
+    base = RosbridgeBase("127.0.0.1", rosbridge.port, stamped=False, repeat_s=0.2)
     try:
-        base.drive(Control(0.2, 0.1), until_s=time.monotonic() + 0.3)
-        assert _wait(lambda: len(rosbridge.commands) >= 2, 2.0)
-        first, stop = rosbridge.commands[:2]
-        assert (first.v, first.omega, first.stamped) == (0.2, 0.1, False)
-        assert (stop.v, stop.omega) == (0.0, 0.0) and 0.25 < stop.received_s - first.received_s < 0.5
-        assert base.watchdog_stops == 1
+        start = rosbridge.true_pose()
+        base.drive(Control(0.25, 0.0), until_s=time.monotonic() + 0.8)
+        assert _wait(lambda: any(c.v == 0.0 for c in rosbridge.commands), 2.0)
+        first = rosbridge.commands[0]
+        stop = next(c for c in rosbridge.commands if c.v == 0.0)
+        driving = [c for c in rosbridge.commands if c.received_s < stop.received_s]
+        assert (first.v, first.omega, first.stamped) == (0.25, 0.0, False)
+        assert len(driving) >= 3 and all(c.v == 0.25 for c in driving)  # sent, then repeated every 0.2 s
+        assert 0.75 < stop.received_s - first.received_s < 1.1 and base.watchdog_stops == 1
+        assert rosbridge.timeouts == 0
+        time.sleep(0.1)
+        assert rosbridge.true_pose()[0] - start[0] == pytest.approx(0.25 * 0.8, abs=0.05)
         assert _wait(lambda: base.odometry() is not None)
     finally:
         base.close()
@@ -49,6 +57,7 @@ def test_no_command_is_queued_while_the_link_is_down(rosbridge):
         assert _wait(lambda: not base.connected)
         base.drive(Control(0.3, 0.0), until_s=time.monotonic() + 10.0)
         assert base.dropped_commands == 1
+        assert base.stop() is False  # the zero command cannot go out either, and says so
         rosbridge.available = True
         assert _wait(lambda: base.connected)
         time.sleep(0.3)
@@ -56,6 +65,36 @@ def test_no_command_is_queued_while_the_link_is_down(rosbridge):
     finally:
         base.close()
     assert rosbridge.commands[-1].v == 0.0  # close stops the base
+
+
+@pytest.mark.parametrize("cmd_timeout_s", [0.4, None])
+def test_only_the_base_own_command_timeout_stops_it_when_the_link_is_lost(cmd_timeout_s):
+    from gazefg.hw.emulators.rosbridge import FakeRosbridge
+    from gazefg.hw.rosbridge import UNDELIVERED, RosbridgeBase
+
+    reports: list[str] = []
+    with FakeRosbridge(cmd_timeout_s=cmd_timeout_s) as fake:
+        base = RosbridgeBase("127.0.0.1", fake.port, reconnect_initial_s=5.0, report=reports.append)
+        try:
+            base.drive(Control(0.2, 0.0), until_s=time.monotonic() + 0.6)
+            assert _wait(lambda: fake.commands, 2.0)
+            fake.available = False
+            fake.drop_clients()
+            assert _wait(lambda: not base.connected)
+            lost = fake.true_pose()[0]
+            assert _wait(lambda: reports, 2.0)  # the lease ran out: its zero command had no way to the base
+            assert reports == [f"command lease ran out: {UNDELIVERED}"]
+            time.sleep(0.5)
+            moved, before = fake.true_pose()[0] - lost, fake.true_pose()[0]
+            time.sleep(0.3)
+            still_moving = fake.true_pose()[0] - before
+        finally:
+            with pytest.raises(DeviceError, match=re.escape(f"base at ws://127.0.0.1:{fake.port}: {UNDELIVERED}")):
+                base.close()
+    if cmd_timeout_s is None:  # an unsafe base keeps its last command: nothing on this side can stop it
+        assert still_moving == pytest.approx(0.2 * 0.3, abs=0.02) and fake.timeouts == 0
+    else:  # a safe base stops within its timeout of the last command that reached it
+        assert still_moving == 0.0 and moved < 0.2 * cmd_timeout_s and fake.timeouts == 1
 
 
 def test_no_rosbridge_is_one_clear_error():

@@ -4,7 +4,8 @@ It speaks the rosbridge v2 JSON protocol (advertise, publish, subscribe, unsubsc
 at 127.0.0.1 on a port the OS picks. ``cmd_vel`` (``geometry_msgs/msg/Twist`` or ``TwistStamped``)
 drives a unicycle whose true pose integrates the commanded velocity plus noise; ``odom``
 (``nav_msgs/msg/Odometry``) reports the wheel-odometry pose, which drifts from the truth by a small
-per-tick error. Faults: :meth:`drop_clients` cuts every connection, ``available = False`` refuses new
+per-tick error. Like a safe base driver (ros2_control's ``diff_drive_controller`` with its
+``cmd_vel_timeout``), it stops by itself when no ``cmd_vel`` has come for ``cmd_timeout_s``. Faults: :meth:`drop_clients` cuts every connection, ``available = False`` refuses new
 ones (the bridge is down), ``odom_paused = True`` stops odometry while the link stays up.
 """
 
@@ -25,12 +26,15 @@ __all__ = ["FakeRosbridge", "ReceivedCommand"]
 
 @dataclass(frozen=True)
 class ReceivedCommand:
-    """A ``cmd_vel`` the base received: monotonic arrival time, s, and (v, ω), m/s and rad/s."""
+    """A ``cmd_vel`` the base received: monotonic arrival time, s; (v, ω), m/s and rad/s; whether it
+    was a ``TwistStamped``, and then ``age_s``, its arrival time minus its header stamp (how old it
+    was when it came: a command queued during an outage arrives seconds old), s."""
 
     received_s: float
     v: float
     omega: float
     stamped: bool
+    age_s: float | None = None
 
 
 def _yaw_quaternion(theta: float) -> dict:
@@ -48,19 +52,25 @@ class FakeRosbridge:
         odom_noise: standard deviations of the odometry's (v, ω) around the executed ones, per tick.
         seed: seed of the noise.
         cmd_vel_topic, odom_topic: topic names.
+        cmd_timeout_s: the base stops when no ``cmd_vel`` came for this long, s; ``None``: it keeps its
+            last command forever (an unsafe base).
 
     Attributes:
         port: the port it listens on (127.0.0.1).
         commands: every ``cmd_vel`` received, in order.
+        timeouts: how often the base stopped on its command timeout.
     """
 
     def __init__(self, start_pose=(0.0, 0.0, 0.0), tick_hz: float = 50.0, odom_hz: float = 20.0,
                  velocity_noise=(0.0, 0.0), odom_noise=(0.0, 0.0), seed: int = 0,
-                 cmd_vel_topic: str = "/cmd_vel", odom_topic: str = "/odom"):
+                 cmd_vel_topic: str = "/cmd_vel", odom_topic: str = "/odom", cmd_timeout_s: float | None = 0.5):
         self._lock = threading.Lock()
         self._true = np.array(start_pose, dtype=float)
         self._odom = np.array(start_pose, dtype=float)
         self._command = (0.0, 0.0)
+        self._command_s = time.monotonic()
+        self.cmd_timeout_s = cmd_timeout_s
+        self.timeouts = 0
         self._tick_s, self._odom_every = 1.0 / tick_hz, max(1, round(tick_hz / odom_hz))
         self._velocity_noise, self._odom_noise = np.asarray(velocity_noise), np.asarray(odom_noise)
         self._rng = np.random.default_rng(seed)
@@ -158,9 +168,11 @@ class FakeRosbridge:
             msg = message.get("msg", {})
             twist = msg.get("twist", msg)  # TwistStamped wraps the Twist
             v, omega = float(twist["linear"]["x"]), float(twist["angular"]["z"])
+            stamp = msg.get("header", {}).get("stamp")
+            age = None if stamp is None else time.time() - (stamp["sec"] + 1e-9 * stamp["nanosec"])
             with self._lock:
-                self._command = (v, omega)
-                self.commands.append(ReceivedCommand(time.monotonic(), v, omega, "header" in msg))
+                self._command, self._command_s = (v, omega), time.monotonic()
+                self.commands.append(ReceivedCommand(self._command_s, v, omega, stamp is not None, age))
 
     async def _tick(self) -> None:
         k = 0
@@ -169,6 +181,10 @@ class FakeRosbridge:
             next_tick += self._tick_s
             await asyncio.sleep(max(0.0, next_tick - time.monotonic()))
             with self._lock:
+                if (self.cmd_timeout_s is not None and self._command != (0.0, 0.0)
+                        and time.monotonic() - self._command_s > self.cmd_timeout_s):
+                    self._command = (0.0, 0.0)
+                    self.timeouts += 1
                 v, omega = np.array(self._command) + self._velocity_noise * self._rng.standard_normal(2)
                 ov, oomega = np.array([v, omega]) + self._odom_noise * self._rng.standard_normal(2)
                 for pose, (lin, ang) in ((self._true, (v, omega)), (self._odom, (ov, oomega))):
