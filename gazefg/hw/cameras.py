@@ -2,8 +2,17 @@
 
 All three give one :class:`~gazefg.hw.devices.Frame` per camera per grab, stamped with the host time
 of arrival, or ``None`` for a camera whose frame did not come within the timeout — a grab never
-waits forever. Frames are grabbed after the pans have settled, so each backend makes sure a frame
-is *exposed* after the grab was asked for, not taken from a queue filled while the camera swung.
+waits forever. Frames are grabbed after the pans have settled, so no frame that was already waiting
+when the grab was asked for (exposed while the camera swung) is handed out:
+
+- GenICam, software-triggered: the frames waiting are dropped, then the cameras are triggered, so
+  the exposure starts after the request; where the camera can latch its clock (``TimestampLatch``)
+  a frame stamped before the trigger is dropped too (one owed by an earlier, timed-out trigger).
+- GenICam, free-running (newest-only buffers): the frames waiting are dropped and the next to arrive
+  is taken — its exposure may have begun up to one frame interval before the request.
+- OpenCV devices (V4L2): one driver buffer where the driver allows it, the buffered frames drained,
+  then the next frame taken — likewise exposed from at most one frame interval before the request.
+- OpenCV files (image sequences, videos) and replay: recorded frames, the next one each grab.
 """
 
 from __future__ import annotations
@@ -19,7 +28,14 @@ import numpy as np
 from ..errors import ConfigError, DeviceError
 from .devices import Frame
 
-__all__ = ["GenicamCameras", "OpenCVCameras", "ReplayCameras", "default_cti"]
+__all__ = ["GenicamCameras", "OpenCVCameras", "ReplayCameras", "viky_cti"]
+
+#: Buffers dropped at most before a grab (a producer without newest-only buffering may hold many).
+_MAX_STALE = 64
+#: How long ``OpenCVCameras.close`` waits for a grab still running before it leaves that camera open, s.
+_CLOSE_WAIT_S = 2.0
+#: Driver buffers of OpenCV's V4L2 backend when it does not take ``CAP_PROP_BUFFERSIZE``.
+_V4L2_BUFFERS = 4
 
 # GenICam pixel formats → how to turn the buffer into (H, W) grey or (H, W, 3) BGR.
 _PIXEL_FORMATS: dict[str, tuple[int, int | None]] = {
@@ -35,7 +51,7 @@ _PIXEL_FORMATS: dict[str, tuple[int, int | None]] = {
 }
 
 
-def default_cti() -> str:
+def viky_cti() -> str:
     """The simulated GenTL producer shipped with the ``genicam`` wheel (three fake cameras)."""
     import genicam
 
@@ -48,7 +64,8 @@ class GenicamCameras:
     On the robot the producer is the camera vendor's (FLIR Spinnaker: ``FLIR_GenTL.cti``); tests use
     the ``genicam`` wheel's simulated ``viky.cti``. Where the cameras have a software trigger all three
     are triggered together (synchronised exposures); otherwise they run free with the newest-only
-    buffer policy and the frame pending at the grab is dropped, so each frame is exposed after it.
+    buffer policy. Either way the frames waiting at a grab are dropped first (see the module notes).
+    A device error other than a frame timeout is a DeviceError naming the camera.
 
     Args:
         cti: path of the GenTL producer.
@@ -89,7 +106,6 @@ class GenicamCameras:
             self.close()
             raise
         self._pool = futures.ThreadPoolExecutor(max_workers=len(self._acquirers), thread_name_prefix="genicam")
-        self._sequence = 0
 
     @staticmethod
     def _label(info) -> tuple[str, ...]:
@@ -133,28 +149,52 @@ class GenicamCameras:
         return False
 
     def grab(self, timeout_s: float) -> list[Frame | None]:
-        from genicam.gentl import TimeoutException
+        triggers = [self._request(k) for k in range(len(self._acquirers))]  # all first: close in time
+        return list(self._pool.map(lambda k: self._fetch(k, timeout_s, triggers[k]), range(len(self._acquirers))))
 
-        for acquirer, triggered in zip(self._acquirers, self._software_trigger):
-            if triggered:
-                acquirer.remote_device.node_map.TriggerSoftware.execute()
-            else:
-                try:  # drop the frame already waiting: it may have been exposed while the pan moved
-                    acquirer.fetch(timeout=1e-3).queue()
-                except TimeoutException:
-                    pass
-
-        def fetch(k: int) -> Frame | None:
-            try:
-                with self._acquirers[k].fetch(timeout=timeout_s) as buffer:
-                    stamp = time.time()
-                    component = buffer.payload.components[0]
-                    image = self._to_image(k, component)
-                    return Frame(k, image, int(buffer.frame_id), stamp)
-            except TimeoutException:
+    def _request(self, k: int) -> int | None:
+        """Drop camera ``k``'s waiting frames and trigger it if it is triggered; the device clock at the
+        trigger where the camera can latch it (else ``None``)."""
+        acquirer = self._acquirers[k]
+        try:
+            for _ in range(_MAX_STALE):
+                stale = acquirer.try_fetch(timeout=1e-3)
+                if stale is None:
+                    break
+                stale.queue()
+            if not self._software_trigger[k]:
                 return None
+            nodes, latch = acquirer.remote_device.node_map, None
+            if nodes.has_node("TimestampLatch") and nodes.has_node("TimestampLatchValue"):
+                nodes.TimestampLatch.execute()
+                latch = int(nodes.TimestampLatchValue.value)
+            nodes.TriggerSoftware.execute()
+            return latch
+        except Exception as exc:
+            raise self._device_error(k, "requesting a frame", exc) from None
 
-        return list(self._pool.map(fetch, range(len(self._acquirers))))
+    def _fetch(self, k: int, timeout_s: float, trigger: int | None) -> Frame | None:
+        """The first frame of camera ``k`` within ``timeout_s`` that is not older than ``trigger``."""
+        deadline = time.monotonic() + timeout_s
+        try:
+            while (remaining := deadline - time.monotonic()) > 0:
+                buffer = self._acquirers[k].try_fetch(timeout=remaining)
+                if buffer is None:
+                    return None
+                with buffer:
+                    # Device time in ns (0: the producer gives none); before the trigger: an earlier one's.
+                    if trigger is not None and 0 < buffer.timestamp < trigger:
+                        continue
+                    stamp = time.time()
+                    return Frame(k, self._to_image(k, buffer.payload.components[0]), int(buffer.frame_id), stamp)
+            return None
+        except DeviceError:
+            raise
+        except Exception as exc:
+            raise self._device_error(k, "fetching a frame", exc) from None
+
+    def _device_error(self, k: int, what: str, exc: Exception) -> DeviceError:
+        return DeviceError(f"camera {self.names[k]}: {what} failed ({type(exc).__name__}: {exc})")
 
     def _to_image(self, k: int, component) -> np.ndarray:
         fmt = str(component.data_format)
@@ -179,15 +219,17 @@ class GenicamCameras:
 
 
 class OpenCVCameras:
-    """Cameras through OpenCV: UVC devices (an index or ``/dev/videoN``) or image sequences
-    (``frames/left_%04d.png``).
+    """Cameras through OpenCV: UVC devices (an index or ``/dev/videoN``) or files (image sequences
+    ``frames/left_%04d.png``, videos).
 
-    All cameras are ``grab()``-ed first and then ``retrieve()``-d, OpenCV's way of taking frames from
-    several cameras as close in time as it can. A camera whose grab has not returned within the
-    timeout gives ``None`` (and is skipped until that grab returns).
+    Each camera has a worker thread; a grab asks all of them at once (frames as close in time as
+    OpenCV allows) for a *new* frame: on a device, the driver's buffered frames are drained first
+    (one buffer where the driver takes ``CAP_PROP_BUFFERSIZE = 1``, else V4L2's four), then the next
+    is grabbed and retrieved. A camera that gives nothing within the timeout gives ``None``; its late
+    frame is never handed out at a later grab.
 
     Args:
-        sources: per camera, a device index, a device path, or an image-sequence pattern.
+        sources: per camera, a device index, a device path, or an image-sequence / video path.
         names: camera names for messages.
         width, height: requested frame size where given (devices only).
         exposure, gain: ``CAP_PROP_EXPOSURE`` / ``CAP_PROP_GAIN`` in the driver's own units, where given.
@@ -197,7 +239,9 @@ class OpenCVCameras:
                  height: int | None = None, exposure: float | None = None, gain: float | None = None):
         self.names = tuple(names)
         self._captures: list[cv2.VideoCapture] = []
+        self._stale: list[int] = []  # buffered frames drained before each grab
         for name, source in zip(self.names, sources):
+            device = isinstance(source, int) or str(source).isdigit() or str(source).startswith("/dev/")
             if isinstance(source, str) and "%" in source:
                 capture = cv2.VideoCapture(source, cv2.CAP_IMAGES)
             else:
@@ -209,34 +253,60 @@ class OpenCVCameras:
                                 (cv2.CAP_PROP_EXPOSURE, exposure), (cv2.CAP_PROP_GAIN, gain)):
                 if value is not None:
                     capture.set(prop, float(value))
+            if device:
+                buffers = capture.get(cv2.CAP_PROP_BUFFERSIZE) if capture.set(cv2.CAP_PROP_BUFFERSIZE, 1) else 0
+                self._stale.append(int(buffers) if buffers >= 1 else _V4L2_BUFFERS)
+            else:
+                self._stale.append(0)
             self._captures.append(capture)
         self._pools = [futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"opencv-{n}") for n in self.names]
         self._pending: list[futures.Future | None] = [None] * len(self._captures)
         self._sequence = 0
 
     def grab(self, timeout_s: float) -> list[Frame | None]:
-        for k, capture in enumerate(self._captures):
-            if self._pending[k] is None or self._pending[k].done():
-                self._pending[k] = self._pools[k].submit(capture.grab)
-        deadline = time.monotonic() + timeout_s
         self._sequence += 1
+        for k in range(len(self._captures)):
+            if self._pending[k] is not None:
+                self._pending[k].cancel()  # a grab left over from a timeout: dropped if it has not started
+            self._pending[k] = self._pools[k].submit(self._new_image, k)
+        deadline = time.monotonic() + timeout_s
         frames: list[Frame | None] = []
-        for k, capture in enumerate(self._captures):
+        for k, job in enumerate(self._pending):
             try:
-                grabbed = self._pending[k].result(timeout=max(0.0, deadline - time.monotonic()))
+                image = job.result(timeout=max(0.0, deadline - time.monotonic()))
             except futures.TimeoutError:
-                frames.append(None)
+                frames.append(None)  # still running: the next grab queues a fresh one behind it
                 continue
             self._pending[k] = None
-            ok, image = capture.retrieve() if grabbed else (False, None)
-            frames.append(Frame(k, image, self._sequence, time.time()) if ok and image is not None else None)
+            frames.append(None if image is None else Frame(k, image, self._sequence, time.time()))
         return frames
 
+    def _new_image(self, k: int) -> np.ndarray | None:
+        """In camera ``k``'s worker: drain the frames the driver holds, grab the next, retrieve it."""
+        capture = self._captures[k]
+        for _ in range(self._stale[k]):
+            capture.grab()
+        if not capture.grab():
+            return None
+        ok, image = capture.retrieve()
+        return image if ok else None
+
     def close(self) -> None:
-        for capture in self._captures:
-            capture.release()
+        """Stop the workers, then release each capture whose grab has finished (one still grabbing
+        after :data:`_CLOSE_WAIT_S` is left open: releasing it mid-grab can crash the driver)."""
         for pool in getattr(self, "_pools", []):
             pool.shutdown(wait=False, cancel_futures=True)
+        pending = getattr(self, "_pending", [None] * len(self._captures))
+        busy = [job for job in pending if job is not None]
+        futures.wait(busy, timeout=_CLOSE_WAIT_S)
+        stuck = []
+        for k, capture in enumerate(self._captures):
+            if pending[k] is not None and not pending[k].done():
+                stuck.append(self.names[k])
+                continue
+            capture.release()
+        if stuck:
+            raise DeviceError(f"cameras {stuck}: a grab was still running after {_CLOSE_WAIT_S:g} s; left open")
 
 
 class ReplayCameras:

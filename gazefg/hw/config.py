@@ -20,7 +20,10 @@ from ..registry import did_you_mean
 from ..rig import PAPER_MODES_DEG, Camera, Rig
 from ..scenario import Scenario, load_scenario
 
-__all__ = ["CameraConfig", "RobotConfig", "load_robot_config", "robot_config_from_dict", "EXAMPLE"]
+__all__ = ["CameraConfig", "RobotConfig", "load_robot_config", "robot_config_from_dict", "EXAMPLE", "VIKY"]
+
+#: ``[cameras] cti = "viky"``: the simulated GenTL producer the ``genicam`` wheel ships (three fake cameras).
+VIKY = "viky"
 
 #: "emulated": frames from an in-process emulator that the caller opens and passes to
 #: :func:`gazefg.hw.run.run_robot` (tests, benchmarks); the command line cannot open it.
@@ -263,8 +266,9 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
     max_failures = cams.get("max_consecutive_failures", int, 5, lambda v: v >= 1, "an integer >= 1")
     camera_options: dict[str, Any] = {}
     if backend == "genicam":
-        cti = cams.get("cti", str, None)
-        camera_options["cti"] = None if cti is None else str(_path(cti, base_dir))
+        cti = cams.get("cti", str, what='the GenTL producer (.cti) of the cameras, e.g. FLIR\'s Spinnaker_GenTL.cti; '
+                                         f'"{VIKY}" for the genicam wheel\'s simulated cameras')
+        camera_options["cti"] = cti if cti == VIKY else str(_path(cti, base_dir))
         for name, kinds in (("width", int), ("height", int), ("pixel_format", str), ("exposure_us", (int, float)),
                             ("gain_db", (int, float)), ("frame_rate_hz", (int, float))):
             value = cams.get(name, kinds, None)

@@ -18,7 +18,7 @@ from ..perception import MarkerDetector
 from ..policy import POLICIES, Policy, make_policy
 from ..registry import did_you_mean
 from ..rig import Rig
-from .config import RobotConfig
+from .config import VIKY, RobotConfig
 from .detection import CameraImaging, MarkerPerception
 from .devices import Base, Cameras, Frame, PanServos
 from .robot import Detected, Detector, FaultReporter, RobotWorld
@@ -109,7 +109,7 @@ def open_devices(config: RobotConfig, stack: ExitStack,
 
     ``cameras`` are already open cameras for the ``emulated`` backend (and only for it).
     """
-    from .cameras import GenicamCameras, OpenCVCameras, ReplayCameras, default_cti
+    from .cameras import GenicamCameras, OpenCVCameras, ReplayCameras, viky_cti
     from .dynamixel import DynamixelPans
     from .rosbridge import RosbridgeBase
 
@@ -125,8 +125,8 @@ def open_devices(config: RobotConfig, stack: ExitStack,
     if not emulated:
         names, options = [c.name for c in cams], dict(config.camera_options)
         if config.camera_backend == "genicam":
-            cti = options.pop("cti", None) or default_cti()
-            cameras = GenicamCameras(cti, [c.device for c in cams], names, **options)
+            cti = options.pop("cti")
+            cameras = GenicamCameras(viky_cti() if cti == VIKY else cti, [c.device for c in cams], names, **options)
         elif config.camera_backend == "opencv":
             cameras = OpenCVCameras([c.device for c in cams], names, **options)
         else:

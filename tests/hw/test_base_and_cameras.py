@@ -121,46 +121,57 @@ def test_odometry_control_reproduces_the_displacement(v, omega):
     assert u.v == pytest.approx(chord, rel=1e-3)
 
 
-def test_three_simulated_genicam_cameras_grab_together():
+def test_three_simulated_genicam_cameras_grab_together_never_an_old_queued_frame():
     pytest.importorskip("harvesters")
-    from gazefg.hw.cameras import GenicamCameras, default_cti
+    from gazefg.hw.cameras import GenicamCameras, viky_cti
 
-    cameras = GenicamCameras(default_cti(), ["VikyTL_DEV_red", "VikyTL_DEV_green", "VikyTL_DEV_blue"],
-                             ["left", "middle", "right"], width=640, height=480, pixel_format="Mono8")
+    cameras = GenicamCameras(viky_cti(), ["VikyTL_DEV_red", "VikyTL_DEV_green", "VikyTL_DEV_blue"],
+                             ["left", "middle", "right"], width=640, height=480, pixel_format="Mono8",
+                             frame_rate_hz=20.0)
     try:
-        grabs = [cameras.grab(2.0) for _ in range(3)]
+        grabs = []
+        for _ in range(3):
+            grabs.append(cameras.grab(2.0))
+            time.sleep(0.3)  # the cameras keep streaming: ~6 frames go by before the next grab
     finally:
         cameras.close()
     for frames in grabs:
         assert [f.camera for f in frames] == [0, 1, 2]
         assert all(f.image.shape == (480, 640) and f.image.dtype == np.uint8 for f in frames)
         assert max(f.stamp_s for f in frames) - min(f.stamp_s for f in frames) < 0.2
+    # Frame ids count the frames a camera sent: a grab that took the oldest of the frames queued since
+    # the last one (exposed while the pans swung) would be exactly one on; a new frame is ~6 on.
     ids = np.array([[f.frame_id for f in frames] for frames in grabs])
-    assert np.all(np.diff(ids, axis=0) >= 1)  # every grab is a new frame, never a queued old one
+    assert np.all(np.diff(ids, axis=0) >= 3), ids
 
 
-def test_genicam_frame_timeout_is_reported_not_waited_for():
+def test_genicam_drops_the_frame_waiting_at_a_grab_and_reports_a_timeout():
     pytest.importorskip("harvesters")
-    from gazefg.hw.cameras import GenicamCameras, default_cti
+    from gazefg.hw.cameras import GenicamCameras, viky_cti
 
-    cameras = GenicamCameras(default_cti(), ["VikyTL_DEV_red"], ["left"], frame_rate_hz=1.0)
+    cameras = GenicamCameras(viky_cti(), ["VikyTL_DEV_red"], ["left"], frame_rate_hz=2.0)  # a frame every 0.5 s
     try:
-        cameras.grab(2.0)
+        first = cameras.grab(2.0)[0]  # returns as a frame arrives: the next one comes 0.5 s later
         tic = time.monotonic()
-        assert cameras.grab(0.05) == [None]
-        assert time.monotonic() - tic < 0.5
+        assert cameras.grab(0.05) == [None]  # none within the timeout: reported, not waited for
+        assert time.monotonic() - tic < 0.3
+        time.sleep(max(0.0, first.stamp_s + 0.65 - time.time()))  # the next frame has come and waits
+        tic = time.monotonic()
+        frame = cameras.grab(2.0)[0]
+        # not the waiting frame (exposed before the grab was asked for) but the one after it, ~0.35 s later
+        assert frame.frame_id == first.frame_id + 2 and time.monotonic() - tic > 0.15
     finally:
         cameras.close()
 
 
 def test_genicam_unknown_device_and_setting_are_named():
     pytest.importorskip("harvesters")
-    from gazefg.hw.cameras import GenicamCameras, default_cti
+    from gazefg.hw.cameras import GenicamCameras, viky_cti
 
     with pytest.raises(DeviceError, match=r"camera left: no GenICam device '12345'.*found: .*VikyTL_DEV_red"):
-        GenicamCameras(default_cti(), ["12345"], ["left"])
+        GenicamCameras(viky_cti(), ["12345"], ["left"])
     with pytest.raises(DeviceError, match=r"camera left: the device has no ExposureTime node"):
-        GenicamCameras(default_cti(), ["VikyTL_DEV_red"], ["left"], exposure_us=5000)
+        GenicamCameras(viky_cti(), ["VikyTL_DEV_red"], ["left"], exposure_us=5000)
 
 
 def test_opencv_sequences_and_replay_of_a_log(tmp_path):
