@@ -306,6 +306,7 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
         "odom_topic": bt.get("odom_topic", str, "/odom"),
         "stamped": bt.get("stamped", bool, True),
         "connect_timeout_s": bt.number("connect_timeout_s", 5.0, positive=True),
+        "repeat_s": bt.number("command_repeat_s", 0.2, positive=True),
     }
     odom_timeout = bt.number("odom_timeout_s", 0.5, positive=True)
     reconnect_timeout = bt.number("reconnect_timeout_s", 10.0, positive=True)
@@ -409,6 +410,7 @@ settle_timeout_s = 0.5
 host = "localhost"              # the robot's rosbridge_server
 port = 9090
 stamped = true                  # TwistStamped cmd_vel (TurtleBot 3 with enable_stamped_cmd_vel)
+command_repeat_s = 0.2          # cmd_vel re-sent this often, below the base's own command timeout
 reconnect_timeout_s = 10.0      # link down longer than this: the run stops
 
 [log]

@@ -14,7 +14,11 @@ import numpy as np
 
 from ..types import Control
 
-__all__ = ["Frame", "Cameras", "PanCommand", "PanReading", "PanServos", "OdomSample", "Base"]
+__all__ = ["Frame", "Cameras", "PanCommand", "PanReading", "PanServos", "OdomSample", "Base", "UNDELIVERED"]
+
+#: The fault of a zero command the link to the base could not carry: nothing on this side can stop a
+#: base it cannot reach; only the base's own command timeout does.
+UNDELIVERED = "zero command could not be delivered to the base (link down)"
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,8 +84,8 @@ class PanServos(Protocol):
         """Present positions; a fault (no answer, hardware error) is a DeviceError naming the servo."""
 
     def wait_settled(self, timeout_s: float | None = None) -> tuple[PanReading, bool]:
-        """Poll until every pan is within tolerance of its goal or ``timeout_s`` passes; the last reading
-        and whether it settled."""
+        """Poll until every pan is within tolerance of its goal and no longer moving, or ``timeout_s``
+        passes; the last reading and whether it settled."""
 
     def close(self) -> None:
         """Release the servos."""

@@ -23,12 +23,10 @@ from collections.abc import Callable
 
 from ..errors import DeviceError
 from ..types import Control
-from .devices import OdomSample
+from .devices import UNDELIVERED, OdomSample
 
-__all__ = ["RosbridgeBase", "yaw_of", "UNDELIVERED"]
+__all__ = ["RosbridgeBase", "yaw_of"]
 
-#: The fault of a zero command the link could not carry.
-UNDELIVERED = "zero command could not be delivered to the base (link down)"
 _ZERO = Control(0.0, 0.0)
 
 

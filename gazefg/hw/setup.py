@@ -102,12 +102,13 @@ def check_camera_source(config: RobotConfig, cameras: Cameras | None) -> None:
     raise ConfigError(message, file=config.file, key="cameras.backend")
 
 
-def open_devices(config: RobotConfig, stack: ExitStack,
-                 cameras: Cameras | None = None) -> tuple[Cameras, PanServos, Base]:
+def open_devices(config: RobotConfig, stack: ExitStack, cameras: Cameras | None = None,
+                 report: FaultReporter | None = None) -> tuple[Cameras, PanServos, Base]:
     """Open pans, cameras and base (in that order), each registered on ``stack`` so that a failure of
     a later one closes the earlier ones. The caller pops the stack once a RobotWorld owns them.
 
-    ``cameras`` are already open cameras for the ``emulated`` backend (and only for it).
+    ``cameras`` are already open cameras for the ``emulated`` backend (and only for it); ``report``
+    receives what the base's watchdog meets (as device ``base``, not fatal).
     """
     from .cameras import GenicamCameras, OpenCVCameras, ReplayCameras, viky_cti
     from .dynamixel import DynamixelPans
@@ -134,7 +135,8 @@ def open_devices(config: RobotConfig, stack: ExitStack,
         stack.callback(cameras.close)
     base_options = dict(config.base)
     base_options.pop("backend")
-    base = RosbridgeBase(**base_options)
+    base = RosbridgeBase(**base_options, report=None if report is None else (
+        lambda message: report("base", message, False)))
     stack.callback(base.close)
     return cameras, pans, base
 

@@ -70,7 +70,8 @@ def test_no_command_is_queued_while_the_link_is_down(rosbridge):
 @pytest.mark.parametrize("cmd_timeout_s", [0.4, None])
 def test_only_the_base_own_command_timeout_stops_it_when_the_link_is_lost(cmd_timeout_s):
     from gazefg.hw.emulators.rosbridge import FakeRosbridge
-    from gazefg.hw.rosbridge import UNDELIVERED, RosbridgeBase
+    from gazefg.hw.devices import UNDELIVERED
+    from gazefg.hw.rosbridge import RosbridgeBase
 
     reports: list[str] = []
     with FakeRosbridge(cmd_timeout_s=cmd_timeout_s) as fake:
