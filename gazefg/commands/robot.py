@@ -1,8 +1,8 @@
 """``gazefg robot CONFIG``: run the mission on the robot, logging everything to an MCAP file.
 
-Ctrl-C (or SIGTERM) stops the robot safely: zero velocity to the base, pans released, the log
-finished with the reason. A device fault does the same and prints one line naming the device.
-The run itself is :func:`gazefg.hw.run.run_robot`.
+Ctrl-C (exit code 130) or SIGTERM (143) stops the robot safely: zero velocity to the base, pans
+released, the log finished with the reason; a repeated signal cannot cut that short. A device fault
+does the same and prints one line naming the device. The run itself is :func:`gazefg.hw.run.run_robot`.
 """
 
 from __future__ import annotations
@@ -24,8 +24,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no per-step line on stderr")
 
 
-def _terminate(signum, frame):  # SIGTERM stops like Ctrl-C
-    raise KeyboardInterrupt
+def _terminate(signum, frame) -> None:
+    """SIGTERM stops the run like Ctrl-C, once: later SIGTERMs are ignored until the process ends."""
+    from ..hw.run import Terminated
+
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_IGN:  # a second one, already on its way
+        return
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise Terminated
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,8 +56,12 @@ def run(args: argparse.Namespace) -> int:
         return 0
     stamp = _dt.datetime.now().strftime("%Y-%m-%dT%H-%M-%S")
     log_path = Path(args.log) if args.log else Path(config.log["dir"]) / f"{stamp}.mcap"
-    signal.signal(signal.SIGTERM, _terminate)
-    _, code = run_robot(config, log_path, steps=args.steps, quiet=args.quiet)
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        _, code = run_robot(config, log_path, steps=args.steps, quiet=args.quiet)
+    finally:
+        if signal.getsignal(signal.SIGTERM) is _terminate:  # not fired: put back what was there
+            signal.signal(signal.SIGTERM, previous)
     if code == 0:
         print(summarize(read_log(log_path), str(log_path)))
     return code

@@ -3,11 +3,17 @@
 Channels (Foxglove well-known schemas where one fits, JSON otherwise):
 
 - ``/camera/<name>/image`` — ``foxglove.CompressedImage`` (JPEG or PNG), log time = frame arrival.
-- ``/odom`` — ``foxglove.PoseInFrame`` in ``odom``; ``/tf`` — ``foxglove.FrameTransform`` odom → base_link.
+- ``/odom`` — ``foxglove.PoseInFrame`` in ``odom``: the base's own odometry (its ``odom`` topic) at
+  the step, where the world reports one (``odom_x_m``, ``odom_y_m``, ``odom_theta_rad``).
+- ``/dead_reckoning`` — ``foxglove.PoseInFrame`` in ``odom``: the pose the loop dead-reckons from the
+  per-step (v, ω) the estimator predicted with (the chord model: a straight step, then the turn).
+- ``/tf`` — ``foxglove.FrameTransform`` odom → base_link, from ``/odom`` where there is one, else
+  from ``/dead_reckoning``.
 - ``/belief`` — ``foxglove.SceneUpdate``: one flat cylinder per landmark, its 2σ covariance ellipse,
   in ``base_link`` (the belief is in the robot frame).
 - ``/gazefg/step`` — JSON: t, observed and chosen mode, reward terms, entropy, control, odometry,
-  latency, deadline miss, detections, and which frame of each camera was used.
+  latency, deadline miss, which frame of each camera was used, and what the caller adds (the robot:
+  its detections).
 - ``/gazefg/fault`` — JSON: device faults and reported conditions (clamped gaze, camera timeout, …).
 - ``/gazefg/run`` — JSON: the run's config at the start, and its end status when it ends cleanly.
 
@@ -18,6 +24,7 @@ step on disk; :func:`read_log` reads such a file (no footer) as far as it goes.
 from __future__ import annotations
 
 import json
+import threading
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -62,8 +69,10 @@ def _jsonable(value):
 class RunLog:
     """Writes one run's MCAP file incrementally.
 
+    Writes may come from several threads (the base's watchdog reports faults from its own).
+
     Args:
-        path: the file to create (an existing file is an error, a log is never overwritten).
+        path: the file to create (an existing file is a ConfigError: a log is never overwritten).
         camera_names: names of the cameras, in rig order.
         image_format: ``"jpeg"`` (small) or ``"png"`` (lossless, for replaying detection exactly).
         jpeg_quality: 0–100.
@@ -78,6 +87,9 @@ class RunLog:
         if image_format not in ("jpeg", "png"):
             raise ConfigError(f"image_format must be 'jpeg' or 'png', got {image_format!r}", key="log.image_format")
         self.path = Path(path)
+        if self.path.exists():
+            raise ConfigError("already exists; a run log is never overwritten: give another --log path",
+                              file=str(self.path))
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.camera_names = tuple(camera_names)
         self.image_format, self.jpeg_quality = image_format, int(jpeg_quality)
@@ -91,51 +103,67 @@ class RunLog:
         self._belief = channels.SceneUpdateChannel("/belief", context=self._context)
         self._json = {topic: foxglove.Channel(topic, schema=_OBJECT_SCHEMA, context=self._context)
                       for topic in (STEP_TOPIC, FAULT_TOPIC, RUN_TOPIC)}
+        self._dead_reckoning = channels.PoseInFrameChannel("/dead_reckoning", context=self._context)
+        self._lock = threading.Lock()
         self._closed = False
         self._json[RUN_TOPIC].log({"event": "start", "config": _jsonable(config or {})}, log_time=_ns(time.time()))
         self._writer.flush()
 
     # --- writing -----------------------------------------------------------------------------------
     def frames(self, frames: Sequence[Frame | None]) -> None:
-        """Log the images of one grab (``None`` entries — timeouts — are skipped)."""
+        """Log the images of one grab (``None`` entries — timeouts — are skipped; an image that does
+        not encode is left out and logged as a fault)."""
         from foxglove.messages import CompressedImage, Timestamp
 
         for frame in frames:
             if frame is None:
                 continue
-            if self.image_format == "jpeg":
-                ok, data = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+            name = self.camera_names[frame.camera]
+            try:
+                if self.image_format == "jpeg":
+                    ok, data = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+                else:
+                    ok, data = cv2.imencode(".png", frame.image)
+            except cv2.error as exc:
+                ok, why = False, str(exc).strip().splitlines()[-1]
             else:
-                ok, data = cv2.imencode(".png", frame.image)
-            message = CompressedImage(timestamp=Timestamp.from_epoch_secs(frame.stamp_s),
-                                      frame_id=self.camera_names[frame.camera], data=data.tobytes(),
-                                      format=self.image_format)
-            self._images[frame.camera].log(message, log_time=_ns(frame.stamp_s))
+                why = "the encoder declined it"
+            if not ok:
+                self.fault(f"camera {name}", f"image {frame.frame_id} ({frame.image.dtype}, shape "
+                                             f"{frame.image.shape}) could not be encoded as {self.image_format} "
+                                             f"({why}); not logged")
+                continue
+            message = CompressedImage(timestamp=Timestamp.from_epoch_secs(frame.stamp_s), frame_id=name,
+                                      data=data.tobytes(), format=self.image_format)
+            with self._lock:
+                self._images[frame.camera].log(message, log_time=_ns(frame.stamp_s))
 
-    def step(self, record: StepRecord, stamp_s: float | None = None) -> None:
-        """Log one loop step (belief, decision, the world's diagnostics in ``record.info``), then
-        flush, so the step survives whatever happens next."""
+    def step(self, record: StepRecord, extra: dict | None = None, stamp_s: float | None = None) -> None:
+        """Log one loop step (belief, decision, the world's diagnostics in ``record.info``, and
+        ``extra`` JSON-ready fields), then flush, so the step survives whatever happens next."""
         from foxglove.messages import (Color, CylinderPrimitive, FrameTransform, Pose, PoseInFrame, Quaternion,
                                        SceneEntity, SceneUpdate, Timestamp, Vector3)
 
         stamp_s = time.time() if stamp_s is None else stamp_s
         now, stamp = _ns(stamp_s), Timestamp.from_epoch_secs(stamp_s)
         d = record.decision
-        self._json[STEP_TOPIC].log(_jsonable({
+        step = _jsonable({
             "t": record.t, "observed_mode": record.observed_mode, "mode": d.mode, "seen": list(record.seen),
             "n_obs": record.n_obs, "entropy": record.entropy, "current": record.current, "done": record.done,
             "control": list(record.control), "odom_pose": record.odom_pose,
             "scores": d.scores, "gain_current": d.gain_current, "gain_next": d.gain_next,
             "switch_cost": d.switch_cost, "means": record.means, "covs": record.covs,
-            "t_estimate_ms": record.t_estimate_ms, "t_decide_ms": record.t_decide_ms, **record.info,
-        }), log_time=now)
-        x, y, theta = (float(v) for v in record.odom_pose)
-        rotation = Quaternion(x=0.0, y=0.0, z=float(np.sin(theta / 2)), w=float(np.cos(theta / 2)))
-        self._odom.log(PoseInFrame(timestamp=stamp, frame_id="odom",
-                                   pose=Pose(position=Vector3(x=x, y=y, z=0.0), orientation=rotation)),
-                       log_time=now)
-        self._tf.log(FrameTransform(timestamp=stamp, parent_frame_id="odom", child_frame_id="base_link",
-                                    translation=Vector3(x=x, y=y, z=0.0), rotation=rotation), log_time=now)
+            "t_estimate_ms": record.t_estimate_ms, "t_decide_ms": record.t_decide_ms, **record.info, **(extra or {}),
+        })
+
+        def pose_in_odom(x: float, y: float, theta: float) -> tuple[Vector3, Quaternion]:
+            return (Vector3(x=float(x), y=float(y), z=0.0),
+                    Quaternion(x=0.0, y=0.0, z=float(np.sin(theta / 2)), w=float(np.cos(theta / 2))))
+
+        dead_reckoned = pose_in_odom(*record.odom_pose)
+        info = record.info
+        measured = (pose_in_odom(info["odom_x_m"], info["odom_y_m"], info["odom_theta_rad"])
+                    if "odom_x_m" in info else None)
         entities = []
         for j, (mean, cov) in enumerate(zip(record.means, record.covs)):
             values, vectors = np.linalg.eigh(cov)
@@ -148,24 +176,38 @@ class RunLog:
                 size=Vector3(x=float(major), y=float(minor), z=0.01), bottom_scale=1.0, top_scale=1.0, color=colour)
             entities.append(SceneEntity(timestamp=stamp, frame_id="base_link", id=f"landmark{j + 1}",
                                         cylinders=[cylinder]))
-        self._belief.log(SceneUpdate(entities=entities), log_time=now)
-        self._writer.flush()
+        with self._lock:
+            self._json[STEP_TOPIC].log(step, log_time=now)
+            if measured is not None:
+                self._odom.log(PoseInFrame(timestamp=stamp, frame_id="odom",
+                                           pose=Pose(position=measured[0], orientation=measured[1])), log_time=now)
+            self._dead_reckoning.log(PoseInFrame(timestamp=stamp, frame_id="odom", pose=Pose(
+                position=dead_reckoned[0], orientation=dead_reckoned[1])), log_time=now)
+            translation, rotation = measured or dead_reckoned
+            self._tf.log(FrameTransform(timestamp=stamp, parent_frame_id="odom", child_frame_id="base_link",
+                                        translation=translation, rotation=rotation), log_time=now)
+            self._belief.log(SceneUpdate(entities=entities), log_time=now)
+            self._writer.flush()
 
     def fault(self, device: str, message: str, t: int | None = None, fatal: bool = False) -> None:
         """Log a fault or reported condition (and flush: faults are what a post-mortem looks for)."""
-        self._json[FAULT_TOPIC].log({"t": t, "device": device, "message": message, "fatal": fatal},
-                                    log_time=_ns(time.time()))
-        self._writer.flush()
+        with self._lock:
+            if self._closed:
+                return  # a watchdog report racing the end of the run
+            self._json[FAULT_TOPIC].log({"t": t, "device": device, "message": message, "fatal": fatal},
+                                        log_time=_ns(time.time()))
+            self._writer.flush()
 
     def close(self, status: str = "completed") -> None:
         """Write the end status and finish the file (footer, indexes). Safe to call twice."""
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            self._json[RUN_TOPIC].log({"event": "end", "status": status}, log_time=_ns(time.time()))
-        finally:
-            self._writer.close()
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._json[RUN_TOPIC].log({"event": "end", "status": status}, log_time=_ns(time.time()))
+            finally:
+                self._writer.close()
 
     def __enter__(self) -> RunLog:
         return self
@@ -247,8 +289,8 @@ def read_log(path: str | Path) -> LogContents:
 def read_images(path: str | Path, names: Sequence[str]) -> list[list[tuple[int, float, np.ndarray]]]:
     """The frames each step of a log used, per camera in ``names`` order: ``(frame_id, stamp_s, image)``.
 
-    Steps are matched through the frame stamps recorded in ``/gazefg/step`` (``frames``), so a step
-    at which a camera timed out leaves no gap in the others.
+    Steps are matched through the frame stamps recorded in ``/gazefg/step`` (``frame_<name>_id`` and
+    ``frame_<name>_stamp_s``), so a step at which a camera timed out leaves no gap in the others.
     """
     from mcap.records import Channel, Message, Schema
     from mcap_protobuf.decoder import DecoderFactory
@@ -272,12 +314,11 @@ def read_images(path: str | Path, names: Sequence[str]) -> list[list[tuple[int, 
                 images[topics[channel.topic]][record.log_time] = image
     out: list[list[tuple[int, float, np.ndarray]]] = [[] for _ in names]
     for step in steps:
-        used = step.get("frames") or {}
         for k, name in enumerate(names):
-            entry = used.get(name)
-            image = images[k].get(_ns(entry["stamp_s"])) if entry else None
+            stamp = step.get(f"frame_{name}_stamp_s")  # None: no frame from it at that step
+            image = None if stamp is None else images[k].get(_ns(stamp))
             if image is not None:
-                out[k].append((int(entry["frame_id"]), float(entry["stamp_s"]), image))
+                out[k].append((int(step[f"frame_{name}_id"]), float(stamp), image))
     return out
 
 

@@ -3,21 +3,25 @@
 One step (period ``dt``, started at the previous period's end):
 
 1. ``observe(gaze)`` — command the pans if the gaze changed (``apply`` already sent the next goals,
-   so they mostly swing during the rest of the previous period), wait until settled (bounded), grab
-   the three frames, detect markers with each camera's measured pan angle.
-2. The loop updates the belief and decides; ``step_info()`` is read then: the step's latency
-   (settle + grab + log the images + detect + estimate + decide) and whether it missed the deadline.
-3. ``apply(control, gaze)`` — send the base command as a lease that ends at the next step's
-   deadline (late next step → the base's watchdog stops it), send the next pan goals, wait out the
-   period, and return the odometry measured over the period as the (v, ω) held for ``dt`` that the
+   so they mostly swing during the rest of the previous period), wait until they are settled and at
+   rest (bounded), grab the three frames, read the pans again (a pan that moved during the grab is
+   reported), detect markers with each camera's pan angle read at rest.
+2. The loop updates the belief and decides; ``step_info()`` reports the step so far (a pure read:
+   calling it or not changes nothing), its latency up to the decision included.
+3. ``apply(control, gaze)`` — if the step is over its deadline, stop the base (a late command is
+   stale) and report it; else send the base command as a lease that ends at the next step's deadline
+   (late next step → the base's watchdog stops it). Send the next pan goals, wait out the period,
+   and return the odometry measured over the period as the (v, ω) held for ``dt`` that the
    estimator's ``predict`` takes.
 
 Faults: a camera without a frame gives no observations for that step and is flagged; after
 ``max_camera_failures`` consecutive misses of one camera the run stops. An odometry gap (rosbridge
-down) stops the base, waits for reconnection up to ``reconnect_timeout_s``, and then returns the motion
-over the whole gap, never zero motion in its place. A gaze beyond the servo range is clamped and
-reported. Every fatal fault is a :class:`~gazefg.errors.DeviceError` naming the device; ``close``
-stops the base first, whatever happened.
+down) stops the base — or reports that the zero command could not be delivered, when the link is
+down (then only the base's own command timeout stops it) — waits for reconnection up to
+``reconnect_timeout_s``, and then returns the motion over the whole gap, never zero motion in its
+place. A gaze beyond the servo range is clamped and reported (once per camera and gaze). Every fatal
+fault is a :class:`~gazefg.errors.DeviceError` naming the device; ``close`` stops the base first and
+closes every device, whatever happened.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from ..models import wrap_angle
 from ..rig import Rig
 from ..types import Control, Observation
 from ..world import Truth
-from .devices import Base, Cameras, Frame, OdomSample, PanServos
+from .devices import UNDELIVERED, Base, Cameras, Frame, OdomSample, PanServos
 
 __all__ = ["RobotWorld", "Detected", "Detector", "FaultReporter", "odometry_control"]
 
@@ -70,6 +74,10 @@ class Detector(Protocol):
 #: ``report(device, message, fatal)``: where reported conditions go (the run log, the terminal).
 FaultReporter = Callable[[str, str, bool], None]
 
+#: A pan whose reading after the grab differs by more than this from the one before it moved during
+#: the exposure, rad (about one servo unit).
+_MOVED_RAD = float(np.deg2rad(0.1))
+
 
 def odometry_control(start: Sequence[float], end: Sequence[float], dt: float) -> Control:
     """The (v, ω) held for ``dt`` that moves odometry pose ``start`` to ``end`` (x, y, θ; m, rad).
@@ -99,6 +107,10 @@ class RobotWorld:
         report: receives every non-fatal fault and reported condition (a fatal one is raised as a
             :class:`~gazefg.errors.DeviceError` for the caller to record).
         on_frames: sees every grab (the run log records the images).
+
+    Attributes:
+        t: the current step.
+        detected: what the detector made of the latest grab (its markers and counts go to the run log).
     """
 
     def __init__(self, cameras: Cameras, pans: PanServos, base: Base, rig: Rig, detector: Detector, dt: float = 1.0,
@@ -115,24 +127,27 @@ class RobotWorld:
         self._names = tuple(c.name for c in rig.cameras)
         self._failures = np.zeros(len(self._names), dtype=int)
         self._goal: np.ndarray | None = None
+        self._clamps_reported: set[tuple[int, float]] = set()
         self._odom_ref: OdomSample | None = None
         self._step_start = time.monotonic()
-        self._t = 0
-        self._info: dict = {}
+        self.t = 0
+        self._info: dict[str, float | int | str] = {}
+        self.detected = Detected([])
 
     # --- the World protocol ------------------------------------------------------------------------
     def reset(self, seed: int) -> None:
         """Wait for the first odometry (the base is up), then start the first period now."""
         self._odom_ref = self._fresh_odometry(since=None)
         self._failures[:] = 0
-        self._t = 0
+        self.t = 0
         self._step_start = time.monotonic()
 
     def observe(self, gaze: np.ndarray) -> list[Observation]:
-        self._info = {"t": self._t, "faults": []}
         if self._goal is None or not np.allclose(self._goal, np.clip(gaze, self.pans.gaze_min_rad, self.pans.gaze_max_rad)):
             self._command_pans(gaze)
+        tic = time.monotonic()
         reading, settled = self.pans.wait_settled()
+        t_settle = time.monotonic() - tic
         if not settled:
             off = np.rad2deg(np.abs(reading.positions_rad - reading.goal_rad))
             self._fault("pans", f"not settled in time (off by {', '.join(f'{v:.1f}°' for v in off)}); "
@@ -140,6 +155,10 @@ class RobotWorld:
         tic = time.monotonic()
         frames = self.cameras.grab(self.camera_timeout_s)
         t_grab = time.monotonic() - tic
+        moved = np.abs(self.pans.read().positions_rad - reading.positions_rad)
+        for k in np.flatnonzero(moved > _MOVED_RAD):
+            self._fault(f"pan {self._names[k]}", f"moved {np.rad2deg(moved[k]):.2f}° during the grab; its "
+                                                 "bearings use the angle read before it")
         self._check_frames(frames)
         tic = time.monotonic()
         if self._on_frames is not None:
@@ -150,74 +169,92 @@ class RobotWorld:
         t_detect = time.monotonic() - tic
         for name, message in detected.errors.items():
             self._fault(f"camera {name}", f"detector failed: {message}; no markers from it this step")
-        self._info.update({
-            "pans_deg": np.rad2deg(reading.positions_rad).round(2).tolist(), "pans_settled": bool(settled),
-            "frames": {self._names[k]: None if f is None else {"frame_id": f.frame_id, "stamp_s": f.stamp_s}
-                       for k, f in enumerate(frames)},
-            "detections": detected.markers, "perception": detected.counts,
-            "t_grab_ms": 1e3 * t_grab, "t_log_ms": 1e3 * t_log, "t_detect_ms": 1e3 * t_detect,
-        })
+        info: dict[str, float | int | str] = {"t": self.t, "pans_settled": bool(settled),
+                                              "pans_moved_deg": float(np.rad2deg(moved.max(initial=0.0)))}
+        for k, name in enumerate(self._names):
+            info[f"pan_{name}_deg"] = round(float(np.rad2deg(reading.positions_rad[k])), 3)
+            info[f"frame_{name}_id"] = -1 if frames[k] is None else int(frames[k].frame_id)
+            info[f"frame_{name}_stamp_s"] = float("nan") if frames[k] is None else float(frames[k].stamp_s)
+        x, y, theta = self._odom_ref.pose
+        info.update({"n_markers": len(detected.markers), "odom_x_m": x, "odom_y_m": y, "odom_theta_rad": theta,
+                     "t_settle_ms": 1e3 * t_settle, "t_grab_ms": 1e3 * t_grab, "t_log_ms": 1e3 * t_log,
+                     "t_detect_ms": 1e3 * t_detect})
+        self._info, self.detected = info, detected
         return detected.observations
 
     def apply(self, control: Control, gaze: np.ndarray) -> Control:
         period_end = self._step_start + self.dt
-        if self._info.get("deadline_miss"):
-            self.base.stop()  # the step is late: do not start a command that is already stale
+        latency = time.monotonic() - self._step_start
+        if latency > self.deadline_s:  # do not start a command that is already stale
+            stopped = self.base.stop()
+            self._fault("loop", f"step took {1e3 * latency:.0f} ms, over the {1e3 * self.deadline_s:.0f} ms deadline; "
+                                + ("base stopped for this step" if stopped else UNDELIVERED))
         else:
             self.base.drive(control, until_s=period_end + self.deadline_s)
         self._command_pans(gaze)
         time.sleep(max(0.0, period_end - time.monotonic()))
         sample = self.base.odometry()
         if sample is None or time.monotonic() - sample.received_s > self.odom_timeout_s:
-            self.base.stop()
+            stopped = self.base.stop()
             self._fault("base", "odometry gap: no odometry for "
                                 f"{'ever' if sample is None else f'{time.monotonic() - sample.received_s:.1f} s'}; "
-                                "base stopped, waiting for the link")
+                                + ("base stopped" if stopped else f"{UNDELIVERED}: only its own cmd_vel timeout "
+                                   "stops it") + "; waiting for the link")
             sample = self._fresh_odometry(since=self._odom_ref)
             period_end = time.monotonic()  # the gap took time: the next period starts now
         odometry = odometry_control(self._odom_ref.pose, sample.pose, self.dt)
         self._odom_ref = sample
         self._step_start = period_end
-        self._t += 1
+        self.t += 1
         return odometry
 
     def truth(self) -> Truth | None:
         return None
 
-    def step_info(self) -> dict:
+    def step_info(self) -> dict[str, float | int | str]:
+        """This step so far (a pure read), flat: ``t``; ``pan_<camera>_deg`` the pans read at rest,
+        ``pans_settled``, ``pans_moved_deg`` (the largest change of a pan over the grab);
+        ``frame_<camera>_id`` / ``frame_<camera>_stamp_s`` the frame used (−1 / NaN: none);
+        ``n_markers`` decoded; ``odom_x_m, odom_y_m, odom_theta_rad`` the base's own odometry at
+        the step's start; wall times ``t_settle_ms, t_grab_ms, t_log_ms, t_detect_ms``, and
+        ``latency_ms`` from the period's start to now (the decision, when the loop asks) with
+        ``deadline_miss`` whether that is over the deadline (``apply`` acts on its own reading)."""
         latency = time.monotonic() - self._step_start
-        self._info["latency_ms"] = 1e3 * latency
-        self._info["deadline_miss"] = latency > self.deadline_s
-        if self._info["deadline_miss"]:
-            self._fault("loop", f"step took {1e3 * latency:.0f} ms, over the {1e3 * self.deadline_s:.0f} ms deadline; "
-                                "base stopped for this step")
-        return self._info
+        return {**self._info, "latency_ms": 1e3 * latency, "deadline_miss": latency > self.deadline_s}
 
     def close(self) -> None:
-        """Stop the base first, then release pans and cameras; every device is closed even if one fails."""
+        """Stop the base first, then release pans and cameras; every device is closed even if one fails
+        or an interrupt arrives meanwhile (re-raised once all are closed)."""
         devices = (("base", self.base), ("pans", self.pans), ("cameras", self.cameras))
-        errors = []
+        errors, interrupt = [], None
         for name, device in devices:
             try:
                 device.close()
-            except Exception as exc:  # keep closing the rest; the first failure is raised at the end
+            except Exception as exc:  # keep closing the rest; the failures are raised at the end
                 errors.append(f"{name}: {exc}")
+            except BaseException as exc:  # Ctrl-C, SIGTERM, exit: still close the others first
+                interrupt = interrupt or exc
+        if interrupt is not None:
+            raise interrupt
         if errors:
             raise DeviceError("while closing devices: " + "; ".join(errors))
 
     # --- internals ---------------------------------------------------------------------------------
     def _fault(self, device: str, message: str, fatal: bool = False) -> None:
-        self._info.setdefault("faults", []).append(f"{device}: {message}")
         self._report(device, message, fatal)
 
     def _command_pans(self, gaze: np.ndarray) -> None:
         command = self.pans.command(gaze)
         self._goal = command.goal_rad
         for k in np.flatnonzero(command.clamped):
+            key = (int(k), round(float(gaze[k]), 6))
+            if key in self._clamps_reported:
+                continue
+            self._clamps_reported.add(key)
             self._fault(f"pan {self._names[k]}",
                         f"gaze {np.rad2deg(gaze[k]):.1f}° outside [{np.rad2deg(self.pans.gaze_min_rad):.0f}°, "
-                        f"{np.rad2deg(self.pans.gaze_max_rad):.0f}°]: clamped to {np.rad2deg(command.goal_rad[k]):.1f}°")
-
+                        f"{np.rad2deg(self.pans.gaze_max_rad):.0f}°]: clamped to {np.rad2deg(command.goal_rad[k]):.1f}° "
+                        "(reported once)")
     def _check_frames(self, frames: list[Frame | None]) -> None:
         for k, frame in enumerate(frames):
             if frame is not None:

@@ -1,15 +1,18 @@
 """One robot run, as ``gazefg robot`` does it: devices opened, the mission run, everything logged to MCAP.
 
-Ctrl-C (or SIGTERM, which the command maps to it) stops the robot safely: zero velocity to the base,
-pans released, the log finished with the reason. A device fault does the same and is re-raised for
-the caller to print as one line naming the device.
+Ctrl-C (or SIGTERM, which the command maps to :class:`Terminated`) stops the robot safely: zero
+velocity to the base, pans released, the log finished with the reason. A device fault or a crashing
+driver does the same and is re-raised for the caller. While the devices are closed, SIGINT and SIGTERM
+are ignored: a second signal cannot cut the shutdown short.
 """
 
 from __future__ import annotations
 
 import signal
 import sys
-from contextlib import ExitStack
+import threading
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 from ..errors import GazefgError
@@ -19,11 +22,29 @@ from .devices import Cameras
 from .mcaplog import RunLog
 from .setup import build_mission, check_camera_source, make_detector, make_world, open_devices
 
-__all__ = ["run_robot"]
+__all__ = ["run_robot", "Terminated"]
 
 
 class _MissionComplete(Exception):
     """Raised from the step callback to end the loop once the last landmark is reached."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread by the handler ``gazefg robot`` installs: stops like Ctrl-C."""
+
+
+@contextmanager
+def _signals_ignored() -> Iterator[None]:
+    """SIGINT and SIGTERM ignored inside (main thread only: elsewhere signals cannot be set, nor arrive)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 def _progress(record: StepRecord) -> None:
@@ -41,7 +62,8 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
             the run owns and closes them.
         quiet: no per-step line on stderr (faults are always printed).
     Returns:
-        the end status (also the log's last record) and the exit code: 0, or 130 when interrupted.
+        the end status (also the log's last record) and the exit code: 0, 130 when interrupted (Ctrl-C),
+        143 when terminated (:class:`Terminated`).
     Raises:
         GazefgError: a bad config part or a device fault, after the robot was stopped and the log finished.
     """
@@ -55,18 +77,18 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
                      jpeg_quality=config.log["jpeg_quality"],
                      config={"file": config.file, "steps": steps, "scenario": config.scenario.to_dict()})
         world = None
+
+        def report(device: str, message: str, fatal: bool) -> None:  # also from the base's watchdog thread
+            log.fault(device, message, t=world.t if world else None, fatal=fatal)
+            print(f"gazefg: {device}: {message}", file=sys.stderr)
+
         try:
-            devices = open_devices(config, stack, cameras)
-
-            def report(device: str, message: str, fatal: bool) -> None:
-                log.fault(device, message, t=world._t if world else None, fatal=fatal)
-                print(f"gazefg: {device}: {message}", file=sys.stderr)
-
+            devices = open_devices(config, stack, cameras, report=report)
             world = make_world(config, devices, mission.rig, detector, report=report, on_frames=log.frames)
             stack.pop_all()  # the world owns the devices now
 
             def on_step(record: StepRecord) -> None:
-                log.step(record)
+                log.step(record, {"detections": world.detected.markers, "perception": world.detected.counts})
                 if not quiet:
                     _progress(record)
                 if record.done:
@@ -77,6 +99,8 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
             status = f"step limit ({steps}) reached"
         except _MissionComplete:
             status = "completed: last landmark reached"
+        except Terminated:
+            status, code = "terminated (SIGTERM)", 143
         except KeyboardInterrupt:
             status, code = "interrupted (Ctrl-C)", 130
         except GazefgError as exc:
@@ -88,16 +112,18 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
             log.fault("run", status, fatal=True)
             raise
         finally:
-            # A second Ctrl-C must not cut the shutdown short: the base has to get its zero command.
-            previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-            try:
-                if world is not None:
-                    world.close()
-            except GazefgError as exc:  # reported, but never in place of the error that ended the run
-                log.fault("close", str(exc))
-                print(f"gazefg: {exc}", file=sys.stderr)
-            finally:
-                log.close(status)
-                signal.signal(signal.SIGINT, previous)
-                print(f"gazefg: {status}; log: {log_path}", file=sys.stderr)
+            # A second Ctrl-C or a SIGTERM must not cut the shutdown short: the base has to get its zero
+            # command, the pans their torque-off, the log its end.
+            with _signals_ignored():
+                try:
+                    if world is not None:
+                        world.close()
+                    else:
+                        stack.close()  # the devices that opened before one failed
+                except GazefgError as exc:  # reported, but never in place of the error that ended the run
+                    log.fault("close", str(exc))
+                    print(f"gazefg: {exc}", file=sys.stderr)
+                finally:
+                    log.close(status)
+                    print(f"gazefg: {status}; log: {log_path}", file=sys.stderr)
     return status, code

@@ -192,8 +192,10 @@ def test_opencv_sequences_and_replay_of_a_log(tmp_path):
             frames = cameras.grab(1.0)
             grabbed.append(frames)
             log.frames(frames)
-            info = {"frames": {n: None if f is None else {"frame_id": f.frame_id, "stamp_s": f.stamp_s}
-                               for n, f in zip(["left", "middle", "right"], frames)}}
+            info = {}
+            for name, f in zip(["left", "middle", "right"], frames):
+                info[f"frame_{name}_id"] = -1 if f is None else f.frame_id
+                info[f"frame_{name}_stamp_s"] = float("nan") if f is None else f.stamp_s
             log.step(StepRecord(t, "a", (), 0, np.zeros((1, 2)), np.eye(2)[None], 0.0, 0, False, (0.0, 0.0),
                                 Decision("a"), np.zeros(3), None, None, None, 0.0, 0.0, info))
     finally:

@@ -70,11 +70,15 @@ def test_a_short_mission_reaches_the_first_landmark_closed_loop(tmp_path, servo_
 
     # Every step's mode was a rig mode and the pans really went there (over the pty); the base was
     # driven (the websocket) and got zero velocity at the end.
+    def pans_deg(step: dict) -> list[float]:
+        return [step[f"pan_{name}_deg"] for name in ("left", "middle", "right")]
+
     for s in log.steps:
         assert s["observed_mode"] in PAPER_MODES_DEG and s["mode"] in PAPER_MODES_DEG
         if s["pans_settled"]:
-            np.testing.assert_allclose(s["pans_deg"], PAPER_MODES_DEG[s["observed_mode"]], atol=1.5)
-    np.testing.assert_allclose(np.degrees(cameras.gazes_rad[-1]), log.steps[-1]["pans_deg"], atol=0.2)
+            np.testing.assert_allclose(pans_deg(s), PAPER_MODES_DEG[s["observed_mode"]], atol=1.5)
+    # the angles the bearings used are the pans' at the grab (read at rest), to the servo's resolution
+    np.testing.assert_allclose(np.degrees(cameras.gazes_rad[-1]), pans_deg(log.steps[-1]), atol=0.1)
     moving = [c for c in rosbridge.commands if c.v > 0]
     assert len(moving) >= STEPS // 2 and max(c.v for c in moving) == pytest.approx(0.3)
     assert rosbridge.commands[-1].v == 0.0 and rosbridge.commands[-1].omega == 0.0

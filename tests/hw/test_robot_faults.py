@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from gazefg.cli import main
+from gazefg.hw.devices import UNDELIVERED
 from gazefg.hw.mcaplog import read_log
 
 from .conftest import image_sequences, write_config
@@ -96,8 +97,8 @@ def test_camera_timeouts_are_flagged_then_stop_the_robot(tmp_path, servo_bus, ro
     assert "camera right: 3 consecutive frames missing; stopping the robot" in capsys.readouterr().err
     flagged = [f for f in log.faults if f["device"] == "camera right" and not f["fatal"]]
     assert [f["t"] for f in flagged] == [3, 4]
-    assert len(log.steps) == 5 and log.steps[3]["frames"]["right"] is None
-    assert log.steps[3]["frames"]["left"] is not None  # the other cameras carried on
+    assert len(log.steps) == 5 and log.steps[3]["frame_right_id"] == -1 and log.steps[3]["frame_right_stamp_s"] is None
+    assert log.steps[3]["frame_left_id"] >= 0  # the other cameras carried on
     assert _base_stopped(rosbridge) and log.finalized
 
 
@@ -107,7 +108,9 @@ def test_rosbridge_loss_stops_commands_reconnects_and_integrates_the_gap(tmp_pat
     def outage():
         rosbridge.available = False
         rosbridge.drop_clients()
-        time.sleep(1.5)  # the base keeps its last command meanwhile: ~0.3 m the odometry must account for
+        # Nothing reaches the base meanwhile, a zero command neither: it drives on until its own command
+        # timeout (0.5 s) stops it — ~0.1 m that the odometry must account for.
+        time.sleep(1.5)
         rosbridge.available = True
 
     timer = _OnceRunning(rosbridge, outage)
@@ -116,12 +119,15 @@ def test_rosbridge_loss_stops_commands_reconnects_and_integrates_the_gap(tmp_pat
     finally:
         timer.join()
     assert code == 0, log.status
-    assert any("odometry gap" in f["message"] for f in log.faults)
-    # no command reached the base while the link was down, and none was delivered stale afterwards:
-    # every command arrived within a period of being sent (TwistStamped stamps are not needed for that:
-    # the fake records arrival times, and the gap shows as one long pause between commands)
+    gap = next(f["message"] for f in log.faults if "odometry gap" in f["message"])
+    assert f"{UNDELIVERED}: only its own cmd_vel timeout stops it" in gap  # not a claim that it stopped
+    assert rosbridge.timeouts >= 1  # the base's own timeout is what stopped it
+    # No command reached the base while the link was down (a long pause), and none was delivered stale
+    # afterwards: each TwistStamped arrived within moments of its stamp — a command queued during the
+    # outage and delivered on reconnection would be over a second old.
     arrivals = np.array([c.received_s for c in rosbridge.commands])
     assert np.diff(arrivals).max() > 1.4
+    assert all(c.stamped for c in rosbridge.commands) and max(c.age_s for c in rosbridge.commands) < 0.3
     # the motion during the outage is in the odometry the belief was predicted with, not dropped (the
     # tolerance covers the last step's own motion, logged at its start, and a loaded machine's lag)
     assert np.hypot(*(np.array(log.steps[-1]["odom_pose"][:2]) - rosbridge.odom_pose()[:2])) < 0.15
@@ -140,19 +146,24 @@ def test_rosbridge_gone_for_good_is_a_fault_naming_host_and_port(tmp_path, servo
     finally:
         timer.cancel()
     assert code == 2
-    assert f"base at ws://127.0.0.1:{rosbridge.port}: no odometry for 2 s (rosbridge connection lost)" in \
-        capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"base at ws://127.0.0.1:{rosbridge.port}: no odometry for 2 s (rosbridge connection lost)" in err
     assert log.finalized and log.status.startswith("fault: base at ws://127.0.0.1")
+    # the shutdown says the truth: the zero command had no way to the base
+    assert f"base at ws://127.0.0.1:{rosbridge.port}: {UNDELIVERED}" in err
+    assert any(f["device"] == "close" and UNDELIVERED in f["message"] for f in log.faults)
 
 
-def test_gaze_outside_the_servo_range_is_clamped_and_reported(tmp_path, servo_bus, rosbridge):
+def test_gaze_outside_the_servo_range_is_clamped_and_reported_once(tmp_path, servo_bus, rosbridge):
     config = write_config(tmp_path, servo_bus, rosbridge, servos_extra="gaze_max_deg = 30.0",
                           extra='initial_mode = "d"\n[policy]\nname = "fixed"\nmode = "d"')
-    code, log = _run(config, tmp_path, "--steps", "2")
+    code, log = _run(config, tmp_path, "--steps", "3")
     assert code == 0
+    # mode d looks left with two cameras (40°, 40°, 0°): each is clamped every step, reported once
     clamped = [f for f in log.faults if "clamped" in f["message"]]
-    assert clamped and clamped[0]["device"] == "pan left" and "40.0°" in clamped[0]["message"]
-    assert abs(log.steps[0]["pans_deg"][0] - 30.0) < 1.5  # it really went to the limit
+    assert [f["device"] for f in clamped] == ["pan left", "pan middle"] and all(f["t"] == 0 for f in clamped)
+    assert "gaze 40.0° outside [-90°, 30°]: clamped to 30.0°" in clamped[0]["message"]
+    assert all(abs(s["pan_left_deg"] - 30.0) < 1.5 for s in log.steps)  # it really went to the limit, every step
 
 
 @pytest.mark.parametrize("change, message", [
