@@ -125,7 +125,7 @@ class RunLog:
                 else:
                     ok, data = cv2.imencode(".png", frame.image)
             except cv2.error as exc:
-                ok, why = False, str(exc).strip().splitlines()[-1]
+                ok, why = False, str(exc).strip().splitlines()[-1].split("error: ", 1)[-1]
             else:
                 why = "the encoder declined it"
             if not ok:

@@ -67,17 +67,17 @@ def test_no_command_is_queued_while_the_link_is_down(rosbridge):
     assert rosbridge.commands[-1].v == 0.0  # close stops the base
 
 
-@pytest.mark.parametrize("cmd_timeout_s", [0.4, None])
+@pytest.mark.parametrize("cmd_timeout_s", [0.25, None])
 def test_only_the_base_own_command_timeout_stops_it_when_the_link_is_lost(cmd_timeout_s):
-    from gazefg.hw.emulators.rosbridge import FakeRosbridge
     from gazefg.hw.devices import UNDELIVERED
+    from gazefg.hw.emulators.rosbridge import FakeRosbridge
     from gazefg.hw.rosbridge import RosbridgeBase
 
     reports: list[str] = []
     with FakeRosbridge(cmd_timeout_s=cmd_timeout_s) as fake:
-        base = RosbridgeBase("127.0.0.1", fake.port, reconnect_initial_s=5.0, report=reports.append)
+        base = RosbridgeBase("127.0.0.1", fake.port, reconnect_initial_s=5.0, repeat_s=0.1, report=reports.append)
         try:
-            base.drive(Control(0.2, 0.0), until_s=time.monotonic() + 0.6)
+            base.drive(Control(0.2, 0.0), until_s=time.monotonic() + 0.3)
             assert _wait(lambda: fake.commands, 2.0)
             fake.available = False
             fake.drop_clients()
@@ -85,15 +85,15 @@ def test_only_the_base_own_command_timeout_stops_it_when_the_link_is_lost(cmd_ti
             lost = fake.true_pose()[0]
             assert _wait(lambda: reports, 2.0)  # the lease ran out: its zero command had no way to the base
             assert reports == [f"command lease ran out: {UNDELIVERED}"]
-            time.sleep(0.5)
-            moved, before = fake.true_pose()[0] - lost, fake.true_pose()[0]
             time.sleep(0.3)
+            moved, before = fake.true_pose()[0] - lost, fake.true_pose()[0]
+            time.sleep(0.2)
             still_moving = fake.true_pose()[0] - before
         finally:
             with pytest.raises(DeviceError, match=re.escape(f"base at ws://127.0.0.1:{fake.port}: {UNDELIVERED}")):
                 base.close()
     if cmd_timeout_s is None:  # an unsafe base keeps its last command: nothing on this side can stop it
-        assert still_moving == pytest.approx(0.2 * 0.3, abs=0.02) and fake.timeouts == 0
+        assert still_moving == pytest.approx(0.2 * 0.2, abs=0.015) and fake.timeouts == 0
     else:  # a safe base stops within its timeout of the last command that reached it
         assert still_moving == 0.0 and moved < 0.2 * cmd_timeout_s and fake.timeouts == 1
 
@@ -150,17 +150,17 @@ def test_genicam_drops_the_frame_waiting_at_a_grab_and_reports_a_timeout():
     pytest.importorskip("harvesters")
     from gazefg.hw.cameras import GenicamCameras, viky_cti
 
-    cameras = GenicamCameras(viky_cti(), ["VikyTL_DEV_red"], ["left"], frame_rate_hz=2.0)  # a frame every 0.5 s
+    cameras = GenicamCameras(viky_cti(), ["VikyTL_DEV_red"], ["left"], frame_rate_hz=3.0)  # every 0.33 s
     try:
-        first = cameras.grab(2.0)[0]  # returns as a frame arrives: the next one comes 0.5 s later
+        first = cameras.grab(2.0)[0]  # returns as a frame arrives: the next one comes 0.33 s later
         tic = time.monotonic()
         assert cameras.grab(0.05) == [None]  # none within the timeout: reported, not waited for
-        assert time.monotonic() - tic < 0.3
-        time.sleep(max(0.0, first.stamp_s + 0.65 - time.time()))  # the next frame has come and waits
+        assert time.monotonic() - tic < 0.25
+        time.sleep(max(0.0, first.stamp_s + 0.43 - time.time()))  # the next frame has come and waits
         tic = time.monotonic()
         frame = cameras.grab(2.0)[0]
-        # not the waiting frame (exposed before the grab was asked for) but the one after it, ~0.35 s later
-        assert frame.frame_id == first.frame_id + 2 and time.monotonic() - tic > 0.15
+        # not the waiting frame (exposed before the grab was asked for) but the one after it, ~0.23 s later
+        assert frame.frame_id == first.frame_id + 2 and time.monotonic() - tic > 0.1
     finally:
         cameras.close()
 

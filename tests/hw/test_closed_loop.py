@@ -23,7 +23,7 @@ from .conftest import MOUNTS, TRUE_OFFSETS_DEG, closed_loop_config
 
 pytestmark = pytest.mark.timeout(120)
 
-STEPS = 44
+STEPS = 36  # the first landmark is reached at step ~25
 
 
 def test_a_short_mission_reaches_the_first_landmark_closed_loop(tmp_path, servo_bus, rosbridge, capsys):

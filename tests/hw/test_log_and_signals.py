@@ -32,7 +32,7 @@ def test_log_holds_images_belief_odometry_and_reads_back_in_foxglove_schemas(tmp
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         messages = {}
         for schema, channel, message, decoded in reader.iter_decoded_messages(
-                topics=["/camera/middle/image", "/belief", "/odom"]):
+                topics=["/camera/middle/image", "/belief", "/odom", "/dead_reckoning"]):
             messages.setdefault(channel.topic, []).append((schema.name, decoded))
     name, image = messages["/camera/middle/image"][0]
     assert name == "foxglove.CompressedImage" and image.format == "jpeg"
@@ -40,7 +40,13 @@ def test_log_holds_images_belief_odometry_and_reads_back_in_foxglove_schemas(tmp
     assert pixels.shape[:2] == (48, 64)
     name, scene = messages["/belief"][0]
     assert name == "foxglove.SceneUpdate" and len(scene.entities) == 2  # one ellipse per landmark
-    assert len(messages["/odom"]) == 3
+    # /odom is the base's own odometry (its odom topic) at each step; /dead_reckoning the pose the loop
+    # integrates from the per-step (v, ω) the estimator predicted with — two different things, both kept
+    steps = read_log(log_path).steps
+    for topic, x_of in (("/odom", lambda s: s["odom_x_m"]), ("/dead_reckoning", lambda s: s["odom_pose"][0])):
+        assert [name for name, _ in messages[topic]] == ["foxglove.PoseInFrame"] * 3
+        assert [m.pose.position.x for _, m in messages[topic]] == pytest.approx([x_of(s) for s in steps])
+    assert steps[-1]["odom_x_m"] > 0.0  # the base moved
     summary = capsys.readouterr().out
     assert "3 steps, ended: step limit (3) reached" in summary
     modes_line = next(line for line in summary.splitlines() if line.startswith("modes: "))
@@ -48,6 +54,21 @@ def test_log_holds_images_belief_odometry_and_reads_back_in_foxglove_schemas(tmp
     # `gazefg log summary` prints the same
     assert main(["log", "summary", str(log_path)]) == 0
     assert "images: left 3, middle 3, right 3" in capsys.readouterr().out
+
+
+def test_an_image_that_does_not_encode_is_a_logged_fault_not_a_corrupt_message(tmp_path):
+    from gazefg.hw.devices import Frame
+    from gazefg.hw.mcaplog import RunLog
+
+    log = RunLog(tmp_path / "run.mcap", ["left", "middle"])
+    log.frames([Frame(0, np.zeros((48, 64), np.uint8), 7, time.time()),
+                Frame(1, np.zeros((48, 64, 2), np.uint8), 8, time.time())])  # two channels: no JPEG for that
+    log.close()
+    contents = read_log(tmp_path / "run.mcap")
+    assert contents.counts["/camera/left/image"] == 1 and contents.counts["/camera/middle/image"] == 0
+    [fault] = contents.faults
+    assert fault["device"] == "camera middle" and fault["message"].startswith(
+        "image 8 (uint8, shape (48, 64, 2)) could not be encoded as jpeg (")
 
 
 def test_log_summary_of_a_file_that_is_not_mcap_is_one_error(tmp_path, capsys):
@@ -89,6 +110,44 @@ def test_ctrl_c_stops_the_robot_and_finishes_the_log(tmp_path, servo_bus, rosbri
     last = rosbridge.commands[-1]
     assert (last.v, last.omega) == (0.0, 0.0)
     assert all(servo_bus.register(i, 64, 1) == 0 for i in (1, 2, 3))  # pans released
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_robot_and_a_second_one_cannot_cut_the_shutdown_short(tmp_path, servo_bus, rosbridge):
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    log_path = tmp_path / "run.mcap"
+    process = _start_robot(config, log_path)
+    try:
+        _wait_steps(process, 3)
+        before = len(rosbridge.commands)
+        process.send_signal(signal.SIGTERM)
+        # The shutdown has begun once the zero command arrives; the base is closing (pans and log next):
+        # a second SIGTERM now must not interrupt it.
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and not any(
+                c.v == 0.0 and c.omega == 0.0 for c in rosbridge.commands[before:]):
+            time.sleep(0.002)
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=20)
+    finally:
+        process.kill()
+    assert process.returncode == 143, err
+    log = read_log(log_path)
+    assert log.finalized and log.status == "terminated (SIGTERM)" and len(log.steps) >= 3
+    last = rosbridge.commands[-1]
+    assert (last.v, last.omega) == (0.0, 0.0)
+    assert all(servo_bus.register(i, 64, 1) == 0 for i in (1, 2, 3))  # pans released
+
+
+def test_a_log_path_that_exists_is_refused_before_anything_opens(tmp_path, servo_bus, rosbridge, capsys):
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    earlier = tmp_path / "earlier.mcap"
+    earlier.write_bytes(b"an earlier run")
+    assert main(["robot", str(config), "--log", str(earlier)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"gazefg: error: {earlier}: already exists; a run log is never overwritten: give another --log path"]
+    assert earlier.read_bytes() == b"an earlier run"
+    assert servo_bus.packets == 0 and rosbridge.clients == 0
 
 
 @pytest.mark.slow

@@ -110,7 +110,7 @@ def test_rosbridge_loss_stops_commands_reconnects_and_integrates_the_gap(tmp_pat
         rosbridge.drop_clients()
         # Nothing reaches the base meanwhile, a zero command neither: it drives on until its own command
         # timeout (0.5 s) stops it — ~0.1 m that the odometry must account for.
-        time.sleep(1.5)
+        time.sleep(1.0)
         rosbridge.available = True
 
     timer = _OnceRunning(rosbridge, outage)
@@ -124,9 +124,9 @@ def test_rosbridge_loss_stops_commands_reconnects_and_integrates_the_gap(tmp_pat
     assert rosbridge.timeouts >= 1  # the base's own timeout is what stopped it
     # No command reached the base while the link was down (a long pause), and none was delivered stale
     # afterwards: each TwistStamped arrived within moments of its stamp — a command queued during the
-    # outage and delivered on reconnection would be over a second old.
+    # outage and delivered on reconnection would be most of a second old.
     arrivals = np.array([c.received_s for c in rosbridge.commands])
-    assert np.diff(arrivals).max() > 1.4
+    assert np.diff(arrivals).max() > 0.9
     assert all(c.stamped for c in rosbridge.commands) and max(c.age_s for c in rosbridge.commands) < 0.3
     # the motion during the outage is in the odometry the belief was predicted with, not dropped (the
     # tolerance covers the last step's own motion, logged at its start, and a loaded machine's lag)
@@ -135,6 +135,7 @@ def test_rosbridge_loss_stops_commands_reconnects_and_integrates_the_gap(tmp_pat
 
 def test_rosbridge_gone_for_good_is_a_fault_naming_host_and_port(tmp_path, servo_bus, rosbridge, capsys):
     config = write_config(tmp_path, servo_bus, rosbridge)
+    config.write_text(config.read_text().replace("reconnect_timeout_s = 2.0", "reconnect_timeout_s = 1.0"))
 
     def gone():
         rosbridge.available = False
@@ -147,7 +148,7 @@ def test_rosbridge_gone_for_good_is_a_fault_naming_host_and_port(tmp_path, servo
         timer.cancel()
     assert code == 2
     err = capsys.readouterr().err
-    assert f"base at ws://127.0.0.1:{rosbridge.port}: no odometry for 2 s (rosbridge connection lost)" in err
+    assert f"base at ws://127.0.0.1:{rosbridge.port}: no odometry for 1 s (rosbridge connection lost)" in err
     assert log.finalized and log.status.startswith("fault: base at ws://127.0.0.1")
     # the shutdown says the truth: the zero command had no way to the base
     assert f"base at ws://127.0.0.1:{rosbridge.port}: {UNDELIVERED}" in err
@@ -173,6 +174,8 @@ def test_gaze_outside_the_servo_range_is_clamped_and_reported_once(tmp_path, ser
     (lambda t: t.replace("[base]", "[base]\nreconect_timeout_s = 3"), r"did you mean 'reconnect_timeout_s'"),
     (lambda t: t.replace('backend = "opencv"', 'backend = "emulated"'),
      r"cameras.backend: 'emulated' needs the cameras passed in by the program that runs the device emulators"),
+    (lambda t: t.replace('backend = "opencv"', 'backend = "genicam"'),  # never the simulated producer by default
+     r"cameras.cti: is missing \(the GenTL producer \(.cti\) of the cameras, .*; \"viky\" for the genicam wheel's"),
 ])
 def test_a_bad_config_is_rejected_before_anything_moves(tmp_path, servo_bus, rosbridge, capsys, change, message):
     config = write_config(tmp_path, servo_bus, rosbridge)
@@ -192,3 +195,83 @@ def test_check_validates_without_opening_anything(tmp_path, servo_bus, rosbridge
     assert main(["robot", str(config), "--check"]) == 0
     assert "ok (3 cameras, 2 landmarks" in capsys.readouterr().out
     assert servo_bus.packets == 0 and rosbridge.clients == 0
+
+
+def test_a_missed_deadline_stops_the_base_and_never_drives_it(tmp_path, servo_bus, rosbridge):
+    from contextlib import ExitStack
+
+    from gazefg.hw.config import load_robot_config
+    from gazefg.hw.robot import Detected
+    from gazefg.hw.setup import build_mission, make_world, open_devices
+    from gazefg.types import Control
+
+    config = load_robot_config(write_config(tmp_path, servo_bus, rosbridge))  # dt = deadline = 0.25 s
+    mission = build_mission(config)
+    reports = []
+
+    def slow_detector(frames, pans_rad):  # perception that overruns the step's deadline
+        time.sleep(0.3)
+        return Detected([])
+
+    with ExitStack() as opening:
+        devices = open_devices(config, opening)
+        world = make_world(config, devices, mission.rig, slow_detector,
+                           report=lambda device, message, fatal: reports.append((device, message)))
+        opening.pop_all()
+    gaze = mission.rig.gaze("a")
+    try:
+        world.reset(0)
+        for ask_step_info in (True, False):  # apply decides on its own: step_info is only a report
+            world.observe(gaze)
+            if ask_step_info:
+                info = world.step_info()
+                assert info["deadline_miss"] and info["latency_ms"] > 250 and world.step_info()["t"] == info["t"]
+                assert all(isinstance(v, (str, int, float)) for v in info.values())  # flat, as World says
+                assert not [r for r in reports if r[0] == "loop"]  # reading it reported nothing
+            sent = len(rosbridge.commands)
+            world.apply(Control(0.2, 0.0), gaze)
+            deadline = time.monotonic() + 2.0
+            while len(rosbridge.commands) == sent and time.monotonic() < deadline:
+                time.sleep(0.01)
+            time.sleep(0.05)  # a command sent with (or after) the stop would be in by now: the link keeps order
+            late = rosbridge.commands[sent:]
+            assert late and all((c.v, c.omega) == (0.0, 0.0) for c in late)  # stopped, the command never sent
+    finally:
+        world.close()
+    loop = [message for device, message in reports if device == "loop"]
+    assert len(loop) == 2 and all("over the 250 ms deadline; base stopped for this step" in m for m in loop)
+
+
+class _CrashingCameras:
+    """A camera driver that raises an unexpected exception (not a GazefgError) at its third grab."""
+
+    names = ("left", "middle", "right")
+
+    def __init__(self):
+        self.grabs = 0
+
+    def grab(self, timeout_s):
+        from gazefg.hw.devices import Frame
+
+        self.grabs += 1
+        if self.grabs == 3:
+            raise RuntimeError("driver bug: buffer pointer is NULL")
+        return [Frame(k, np.zeros((48, 64), np.uint8), self.grabs, time.time()) for k in range(3)]
+
+    def close(self):
+        pass
+
+
+def test_a_driver_crashing_mid_run_stops_the_base_releases_the_pans_and_finishes_the_log(
+        tmp_path, servo_bus, rosbridge):
+    from gazefg.hw.config import load_robot_config
+    from gazefg.hw.run import run_robot
+
+    config = load_robot_config(write_config(tmp_path, servo_bus, rosbridge, cameras='backend = "emulated"'))
+    with pytest.raises(RuntimeError, match="buffer pointer is NULL"):
+        run_robot(config, tmp_path / "run.mcap", cameras=_CrashingCameras(), quiet=True)
+    log = read_log(tmp_path / "run.mcap")
+    assert log.finalized and log.status == "crash: RuntimeError: driver bug: buffer pointer is NULL"
+    assert len(log.steps) == 2 and [f["device"] for f in log.faults if f["fatal"]] == ["run"]
+    assert _base_stopped(rosbridge) and rosbridge.commands[0].v > 0  # it had been driving
+    assert all(servo_bus.register(i, 64, 1) == 0 for i in (1, 2, 3))
