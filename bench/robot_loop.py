@@ -19,12 +19,18 @@ Configurations, in one run and under the same load:
   of detecting at full resolution;
 - each with the MCAP log of a robot run (images JPEG-encoded every step), as ``gazefg robot`` runs.
 
-Per step: CPU time of this process (``time.process_time``: every thread — detection, estimation,
-decision, the drivers' threads — the period wait sleeps and costs none) between consecutive steps,
-median over the steps after the first; and the wall latency the world records (period start to
-decision, including the pans' settle poll). On a shared machine the wall clock mostly measures the
-other users; CPU time is the figure. Detection quality on the same frames (markers decoded, bearing
-error against the rendered geometry) is measured apart, untimed.
+Per step, median (and 90th percentile) over the steps after the first:
+
+- the **wall latency** the world records (``step_info()["latency_ms"]``: period start to the
+  decision — pans' settle poll, grab, the re-read of the pans, logging the images, detection,
+  estimation, decision; the base and pan commands follow). This is the per-step latency the targets
+  are about, and what they are judged on;
+- the **CPU time** of this process between consecutive steps (``time.process_time``: every thread —
+  detection, estimation, decision, the drivers' threads; the period wait sleeps and costs none): the
+  cost of a step, insensitive to other users of a shared machine, printed beside it.
+
+Detection quality on the same frames (markers decoded, bearing error against the rendered geometry)
+is measured apart, untimed.
 
     python bench/robot_loop.py [--steps 10] [--json FILE]
 """
@@ -197,6 +203,7 @@ def summary(name: str, run: dict, q: dict) -> dict:
     wall = np.array([i["latency_ms"] for i in run["info"]])
     return {"config": name, "steps": len(cpu), "cpu_median_ms": float(np.median(cpu)),
             "cpu_p90_ms": float(np.percentile(cpu, 90)), "wall_latency_median_ms": float(np.median(wall)),
+            "wall_latency_p90_ms": float(np.percentile(wall, 90)),
             "detect_wall_median_ms": float(statistics.median(i["t_detect_ms"] for i in run["info"])),
             "log_wall_median_ms": float(statistics.median(i["t_log_ms"] for i in run["info"])),
             "deadline_misses": int(sum(i["deadline_miss"] for i in run["info"])), **q}
@@ -227,14 +234,15 @@ def main() -> None:
                                 run_loop(frame_sets, size, height, detect_width, dt, steps, log_dir), q))
             print(f"  {rows[-1]['config']}: {rows[-1]['cpu_median_ms']:.0f} ms", flush=True)
 
-    print(f"\nrobot loop, one step without the period wait (grab + detect + estimate + decide + command); "
-          f"CPU time of the process, median (p90) over {args.steps} steps; wall latency to the decision")
-    print(f"{'configuration':<48} {'CPU [ms]':>9} {'(p90)':>7} {'wall [ms]':>10} {'detect':>7} {'log':>6} "
-          f"{'markers':>8} {'bearing err max/rms [deg]':>26}")
+    print(f"\nrobot loop, one step without the period wait (settle + grab + detect + estimate + decide): wall "
+          f"latency to the decision and CPU time of the process, median (p90) over {args.steps} steps")
+    print(f"{'configuration':<48} {'wall [ms]':>10} {'(p90)':>7} {'CPU [ms]':>9} {'(p90)':>7} {'detect':>7} "
+          f"{'log':>6} {'markers':>8} {'bearing err max/rms [deg]':>26}")
     for r in rows:
-        print(f"{r['config']:<48} {r['cpu_median_ms']:>9.0f} {r['cpu_p90_ms']:>7.0f} "
-              f"{r['wall_latency_median_ms']:>10.0f} {r['detect_wall_median_ms']:>7.0f} {r['log_wall_median_ms']:>6.0f} "
-              f"{r['markers_per_step']:>8.1f} {r['bearing_err_max_deg']:>14.3f} / {r['bearing_err_rms_deg']:.3f}")
+        print(f"{r['config']:<48} {r['wall_latency_median_ms']:>10.0f} {r['wall_latency_p90_ms']:>7.0f} "
+              f"{r['cpu_median_ms']:>9.0f} {r['cpu_p90_ms']:>7.0f} {r['detect_wall_median_ms']:>7.0f} "
+              f"{r['log_wall_median_ms']:>6.0f} {r['markers_per_step']:>8.1f} "
+              f"{r['bearing_err_max_deg']:>14.3f} / {r['bearing_err_rms_deg']:.3f}")
     by = {r["config"]: r for r in rows}
     base, tuned = by["2048×2048 full-res detection (baseline)"], by["2048×2048 detection at 1024 px"]
     ratio = tuned["cpu_median_ms"] / base["cpu_median_ms"]
@@ -242,10 +250,13 @@ def main() -> None:
           f"({1 / ratio:.1f}× faster)")
     for size, target in TARGETS_MS.items():
         r = by["640×480"] if size == 640 else tuned
-        print(f"target ≤ {target:.0f} ms at {size} px: {r['cpu_median_ms']:.0f} ms "
-              f"({'met' if r['cpu_median_ms'] <= target else 'MISSED'})")
+        wall = r["wall_latency_median_ms"]
+        print(f"target ≤ {target:.0f} ms per step at {size} px, judged on wall latency: median {wall:.0f} ms, "
+              f"p90 {r['wall_latency_p90_ms']:.0f} ms ({'met' if wall <= target else 'MISSED'}); "
+              f"CPU {r['cpu_median_ms']:.0f} ms")
     write_json(args.json, {
-            "clock": "time.process_time (CPU of this process, all threads); emulators in a child process",
+            "clock": "targets on wall latency (period start to decision, as the world records it); CPU: "
+                     "time.process_time of this process, all threads; emulators in a child process",
             "cpus": os.cpu_count(), "load_avg": os.getloadavg(), "rows": rows,
             "ratio_2048_tuned_over_baseline": ratio, "targets_ms": TARGETS_MS,
         })
