@@ -143,7 +143,8 @@ class RobotWorld:
         self._step_start = time.monotonic()
 
     def observe(self, gaze: np.ndarray) -> list[Observation]:
-        if self._goal is None or not np.allclose(self._goal, np.clip(gaze, self.pans.gaze_min_rad, self.pans.gaze_max_rad)):
+        goal = np.clip(gaze, self.pans.gaze_min_rad, self.pans.gaze_max_rad)
+        if self._goal is None or not np.allclose(self._goal, goal):
             self._command_pans(gaze)
         tic = time.monotonic()
         reading, settled = self.pans.wait_settled()
@@ -251,10 +252,11 @@ class RobotWorld:
             if key in self._clamps_reported:
                 continue
             self._clamps_reported.add(key)
-            self._fault(f"pan {self._names[k]}",
-                        f"gaze {np.rad2deg(gaze[k]):.1f}° outside [{np.rad2deg(self.pans.gaze_min_rad):.0f}°, "
-                        f"{np.rad2deg(self.pans.gaze_max_rad):.0f}°]: clamped to {np.rad2deg(command.goal_rad[k]):.1f}° "
-                        "(reported once)")
+            low, high = np.rad2deg(self.pans.gaze_min_rad), np.rad2deg(self.pans.gaze_max_rad)
+            self._fault(f"pan {self._names[k]}", f"gaze {np.rad2deg(gaze[k]):.1f}° outside [{low:.0f}°, "
+                                                 f"{high:.0f}°]: clamped to {np.rad2deg(command.goal_rad[k]):.1f}° "
+                                                 "(reported once)")
+
     def _check_frames(self, frames: list[Frame | None]) -> None:
         for k, frame in enumerate(frames):
             if frame is not None:

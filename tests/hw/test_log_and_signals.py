@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 
 import cv2
 import numpy as np
@@ -78,47 +79,47 @@ def test_log_summary_of_a_file_that_is_not_mcap_is_one_error(tmp_path, capsys):
     assert "notes.mcap: not an MCAP file" in capsys.readouterr().err
 
 
-def _start_robot(config, log_path):
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.Popen([sys.executable, "-m", "gazefg.cli", "robot", str(config), "--log", str(log_path)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-
-
-def _wait_steps(process, n: int, timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    seen = 0
-    while seen < n and time.monotonic() < deadline:
-        line = process.stderr.readline()
-        seen += line.startswith("t=")
-    assert seen >= n, "the robot did not step"
-
-
-@pytest.mark.slow
-def test_ctrl_c_stops_the_robot_and_finishes_the_log(tmp_path, servo_bus, rosbridge):
-    config = write_config(tmp_path, servo_bus, rosbridge)
+@contextmanager
+def _robot_stepping(tmp_path, servo_bus, rosbridge, steps: int = 3, timeout_s: float = 30.0):
+    """``gazefg robot`` in a subprocess on the emulators, once it has stepped ``steps`` times: the
+    process and its log path (the process is killed on the way out, whatever happened)."""
     log_path = tmp_path / "run.mcap"
-    process = _start_robot(config, log_path)
+    command = [sys.executable, "-m", "gazefg.cli", "robot", str(write_config(tmp_path, servo_bus, rosbridge)),
+               "--log", str(log_path)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env=dict(os.environ, PYTHONUNBUFFERED="1"))
     try:
-        _wait_steps(process, 3)
-        process.send_signal(signal.SIGINT)
-        _, err = process.communicate(timeout=20)
+        deadline, seen = time.monotonic() + timeout_s, 0
+        while seen < steps and time.monotonic() < deadline:
+            seen += process.stderr.readline().startswith("t=")
+        assert seen >= steps, "the robot did not step"
+        yield process, log_path
     finally:
         process.kill()
-    assert process.returncode == 130, err
+
+
+def _assert_stopped_safely(process, err, log_path, rosbridge, servo_bus, code: int, status: str) -> None:
+    """The robot process ended with ``code``, the base's last command was zero, the pans are released
+    and the log is finished with ``status``."""
+    assert process.returncode == code, err
     log = read_log(log_path)
-    assert log.finalized and log.status == "interrupted (Ctrl-C)" and len(log.steps) >= 3
+    assert log.finalized and log.status == status and len(log.steps) >= 3
     last = rosbridge.commands[-1]
     assert (last.v, last.omega) == (0.0, 0.0)
     assert all(servo_bus.register(i, 64, 1) == 0 for i in (1, 2, 3))  # pans released
 
 
 @pytest.mark.slow
+def test_ctrl_c_stops_the_robot_and_finishes_the_log(tmp_path, servo_bus, rosbridge):
+    with _robot_stepping(tmp_path, servo_bus, rosbridge) as (process, log_path):
+        process.send_signal(signal.SIGINT)
+        _, err = process.communicate(timeout=20)
+    _assert_stopped_safely(process, err, log_path, rosbridge, servo_bus, 130, "interrupted (Ctrl-C)")
+
+
+@pytest.mark.slow
 def test_sigterm_stops_the_robot_and_a_second_one_cannot_cut_the_shutdown_short(tmp_path, servo_bus, rosbridge):
-    config = write_config(tmp_path, servo_bus, rosbridge)
-    log_path = tmp_path / "run.mcap"
-    process = _start_robot(config, log_path)
-    try:
-        _wait_steps(process, 3)
+    with _robot_stepping(tmp_path, servo_bus, rosbridge) as (process, log_path):
         before = len(rosbridge.commands)
         process.send_signal(signal.SIGTERM)
         # The shutdown has begun once the zero command arrives; the base is closing (pans and log next):
@@ -129,14 +130,7 @@ def test_sigterm_stops_the_robot_and_a_second_one_cannot_cut_the_shutdown_short(
             time.sleep(0.002)
         process.send_signal(signal.SIGTERM)
         _, err = process.communicate(timeout=20)
-    finally:
-        process.kill()
-    assert process.returncode == 143, err
-    log = read_log(log_path)
-    assert log.finalized and log.status == "terminated (SIGTERM)" and len(log.steps) >= 3
-    last = rosbridge.commands[-1]
-    assert (last.v, last.omega) == (0.0, 0.0)
-    assert all(servo_bus.register(i, 64, 1) == 0 for i in (1, 2, 3))  # pans released
+    _assert_stopped_safely(process, err, log_path, rosbridge, servo_bus, 143, "terminated (SIGTERM)")
 
 
 def test_a_log_path_that_exists_is_refused_before_anything_opens(tmp_path, servo_bus, rosbridge, capsys):
@@ -152,15 +146,9 @@ def test_a_log_path_that_exists_is_refused_before_anything_opens(tmp_path, servo
 
 @pytest.mark.slow
 def test_a_killed_run_leaves_every_finished_step_readable(tmp_path, servo_bus, rosbridge, capsys):
-    config = write_config(tmp_path, servo_bus, rosbridge)
-    log_path = tmp_path / "run.mcap"
-    process = _start_robot(config, log_path)
-    try:
-        _wait_steps(process, 3)
+    with _robot_stepping(tmp_path, servo_bus, rosbridge) as (process, log_path):
         process.send_signal(signal.SIGKILL)
         process.wait(timeout=10)
-    finally:
-        process.kill()
     log = read_log(log_path)
     assert not log.finalized and log.status is None
     assert len(log.steps) >= 3 and [s["t"] for s in log.steps] == list(range(len(log.steps)))

@@ -5,8 +5,9 @@ at 127.0.0.1 on a port the OS picks. ``cmd_vel`` (``geometry_msgs/msg/Twist`` or
 drives a unicycle whose true pose integrates the commanded velocity plus noise; ``odom``
 (``nav_msgs/msg/Odometry``) reports the wheel-odometry pose, which drifts from the truth by a small
 per-tick error. Like a safe base driver (ros2_control's ``diff_drive_controller`` with its
-``cmd_vel_timeout``), it stops by itself when no ``cmd_vel`` has come for ``cmd_timeout_s``. Faults: :meth:`drop_clients` cuts every connection, ``available = False`` refuses new
-ones (the bridge is down), ``odom_paused = True`` stops odometry while the link stays up.
+``cmd_vel_timeout``), it stops by itself when no ``cmd_vel`` has come for ``cmd_timeout_s``.
+Faults: :meth:`drop_clients` cuts every connection, ``available = False`` refuses new ones (the
+bridge is down), ``odom_paused = True`` stops odometry while the link stays up.
 """
 
 from __future__ import annotations
