@@ -14,7 +14,11 @@ import numpy as np
 
 from ..types import Control
 
-__all__ = ["Frame", "Cameras", "PanCommand", "PanReading", "PanServos", "OdomSample", "Base"]
+__all__ = ["Frame", "Cameras", "PanCommand", "PanReading", "PanServos", "OdomSample", "Base", "UNDELIVERED"]
+
+#: The fault of a zero command the link to the base could not carry: nothing on this side can stop a
+#: base it cannot reach; only the base's own command timeout does.
+UNDELIVERED = "zero command could not be delivered to the base (link down)"
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,8 +84,8 @@ class PanServos(Protocol):
         """Present positions; a fault (no answer, hardware error) is a DeviceError naming the servo."""
 
     def wait_settled(self, timeout_s: float | None = None) -> tuple[PanReading, bool]:
-        """Poll until every pan is within tolerance of its goal or ``timeout_s`` passes; the last reading
-        and whether it settled."""
+        """Poll until every pan is within tolerance of its goal and no longer moving, or ``timeout_s``
+        passes; the last reading and whether it settled."""
 
     def close(self) -> None:
         """Release the servos."""
@@ -104,8 +108,9 @@ class Base(Protocol):
         """Command ``control`` until the monotonic time ``until_s``; if no new command arrives by then,
         the base is sent zero velocity (the watchdog)."""
 
-    def stop(self) -> None:
-        """Send zero velocity now."""
+    def stop(self) -> bool:
+        """Send zero velocity now; whether it went out (``False``: the link is down, and only the base's
+        own command timeout can stop it)."""
 
     def odometry(self) -> OdomSample | None:
         """The latest odometry, or ``None`` if none has arrived yet."""
@@ -115,4 +120,4 @@ class Base(Protocol):
         """Whether commands can reach the base now."""
 
     def close(self) -> None:
-        """Stop the base and disconnect."""
+        """Stop the base and disconnect (a DeviceError if the zero command could not go out)."""

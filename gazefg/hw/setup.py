@@ -18,7 +18,7 @@ from ..perception import MarkerDetector
 from ..policy import POLICIES, Policy, make_policy
 from ..registry import did_you_mean
 from ..rig import Rig
-from .config import RobotConfig
+from .config import VIKY, RobotConfig
 from .detection import CameraImaging, MarkerPerception
 from .devices import Base, Cameras, Frame, PanServos
 from .robot import Detected, Detector, FaultReporter, RobotWorld
@@ -102,14 +102,15 @@ def check_camera_source(config: RobotConfig, cameras: Cameras | None) -> None:
     raise ConfigError(message, file=config.file, key="cameras.backend")
 
 
-def open_devices(config: RobotConfig, stack: ExitStack,
-                 cameras: Cameras | None = None) -> tuple[Cameras, PanServos, Base]:
+def open_devices(config: RobotConfig, stack: ExitStack, cameras: Cameras | None = None,
+                 report: FaultReporter | None = None) -> tuple[Cameras, PanServos, Base]:
     """Open pans, cameras and base (in that order), each registered on ``stack`` so that a failure of
     a later one closes the earlier ones. The caller pops the stack once a RobotWorld owns them.
 
-    ``cameras`` are already open cameras for the ``emulated`` backend (and only for it).
+    ``cameras`` are already open cameras for the ``emulated`` backend (and only for it); ``report``
+    receives what the base's watchdog meets (as device ``base``, not fatal).
     """
-    from .cameras import GenicamCameras, OpenCVCameras, ReplayCameras, default_cti
+    from .cameras import GenicamCameras, OpenCVCameras, ReplayCameras, viky_cti
     from .dynamixel import DynamixelPans
     from .rosbridge import RosbridgeBase
 
@@ -125,8 +126,8 @@ def open_devices(config: RobotConfig, stack: ExitStack,
     if not emulated:
         names, options = [c.name for c in cams], dict(config.camera_options)
         if config.camera_backend == "genicam":
-            cti = options.pop("cti", None) or default_cti()
-            cameras = GenicamCameras(cti, [c.device for c in cams], names, **options)
+            cti = options.pop("cti")
+            cameras = GenicamCameras(viky_cti() if cti == VIKY else cti, [c.device for c in cams], names, **options)
         elif config.camera_backend == "opencv":
             cameras = OpenCVCameras([c.device for c in cams], names, **options)
         else:
@@ -134,7 +135,8 @@ def open_devices(config: RobotConfig, stack: ExitStack,
         stack.callback(cameras.close)
     base_options = dict(config.base)
     base_options.pop("backend")
-    base = RosbridgeBase(**base_options)
+    base = RosbridgeBase(**base_options, report=None if report is None else (
+        lambda message: report("base", message, False)))
     stack.callback(base.close)
     return cameras, pans, base
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 
 import numpy as np
@@ -23,17 +24,24 @@ def _wait(predicate, timeout_s=5.0):
     return predicate()
 
 
-def test_watchdog_sends_zero_when_a_lease_runs_out(rosbridge):
+def test_watchdog_repeats_the_command_through_its_lease_then_sends_zero(rosbridge):
     from gazefg.hw.rosbridge import RosbridgeBase
 
-    base = RosbridgeBase("127.0.0.1", rosbridge.port, stamped=False)
+    # The lease (0.8 s) outlasts the fake base's own command timeout (0.5 s): only the repeats keep it driving.
+    base = RosbridgeBase("127.0.0.1", rosbridge.port, stamped=False, repeat_s=0.2)
     try:
-        base.drive(Control(0.2, 0.1), until_s=time.monotonic() + 0.3)
-        assert _wait(lambda: len(rosbridge.commands) >= 2, 2.0)
-        first, stop = rosbridge.commands[:2]
-        assert (first.v, first.omega, first.stamped) == (0.2, 0.1, False)
-        assert (stop.v, stop.omega) == (0.0, 0.0) and 0.25 < stop.received_s - first.received_s < 0.5
-        assert base.watchdog_stops == 1
+        start = rosbridge.true_pose()
+        base.drive(Control(0.25, 0.0), until_s=time.monotonic() + 0.8)
+        assert _wait(lambda: any(c.v == 0.0 for c in rosbridge.commands), 2.0)
+        first = rosbridge.commands[0]
+        stop = next(c for c in rosbridge.commands if c.v == 0.0)
+        driving = [c for c in rosbridge.commands if c.received_s < stop.received_s]
+        assert (first.v, first.omega, first.stamped) == (0.25, 0.0, False)
+        assert len(driving) >= 3 and all(c.v == 0.25 for c in driving)  # sent, then repeated every 0.2 s
+        assert 0.75 < stop.received_s - first.received_s < 1.1 and base.watchdog_stops == 1
+        assert rosbridge.timeouts == 0
+        time.sleep(0.1)
+        assert rosbridge.true_pose()[0] - start[0] == pytest.approx(0.25 * 0.8, abs=0.05)
         assert _wait(lambda: base.odometry() is not None)
     finally:
         base.close()
@@ -49,6 +57,7 @@ def test_no_command_is_queued_while_the_link_is_down(rosbridge):
         assert _wait(lambda: not base.connected)
         base.drive(Control(0.3, 0.0), until_s=time.monotonic() + 10.0)
         assert base.dropped_commands == 1
+        assert base.stop() is False  # the zero command cannot go out either, and says so
         rosbridge.available = True
         assert _wait(lambda: base.connected)
         time.sleep(0.3)
@@ -56,6 +65,37 @@ def test_no_command_is_queued_while_the_link_is_down(rosbridge):
     finally:
         base.close()
     assert rosbridge.commands[-1].v == 0.0  # close stops the base
+
+
+@pytest.mark.parametrize("cmd_timeout_s", [0.25, None])
+def test_only_the_base_own_command_timeout_stops_it_when_the_link_is_lost(cmd_timeout_s):
+    from gazefg.hw.devices import UNDELIVERED
+    from gazefg.hw.emulators.rosbridge import FakeRosbridge
+    from gazefg.hw.rosbridge import RosbridgeBase
+
+    reports: list[str] = []
+    with FakeRosbridge(cmd_timeout_s=cmd_timeout_s) as fake:
+        base = RosbridgeBase("127.0.0.1", fake.port, reconnect_initial_s=5.0, repeat_s=0.1, report=reports.append)
+        try:
+            base.drive(Control(0.2, 0.0), until_s=time.monotonic() + 0.3)
+            assert _wait(lambda: fake.commands, 2.0)
+            fake.available = False
+            fake.drop_clients()
+            assert _wait(lambda: not base.connected)
+            lost = fake.true_pose()[0]
+            assert _wait(lambda: reports, 2.0)  # the lease ran out: its zero command had no way to the base
+            assert reports == [f"command lease ran out: {UNDELIVERED}"]
+            time.sleep(0.3)
+            moved, before = fake.true_pose()[0] - lost, fake.true_pose()[0]
+            time.sleep(0.2)
+            still_moving = fake.true_pose()[0] - before
+        finally:
+            with pytest.raises(DeviceError, match=re.escape(f"base at ws://127.0.0.1:{fake.port}: {UNDELIVERED}")):
+                base.close()
+    if cmd_timeout_s is None:  # an unsafe base keeps its last command: nothing on this side can stop it
+        assert still_moving == pytest.approx(0.2 * 0.2, abs=0.015) and fake.timeouts == 0
+    else:  # a safe base stops within its timeout of the last command that reached it
+        assert still_moving == 0.0 and moved < 0.2 * cmd_timeout_s and fake.timeouts == 1
 
 
 def test_no_rosbridge_is_one_clear_error():
@@ -82,46 +122,57 @@ def test_odometry_control_reproduces_the_displacement(v, omega):
     assert u.v == pytest.approx(chord, rel=1e-3)
 
 
-def test_three_simulated_genicam_cameras_grab_together():
+def test_three_simulated_genicam_cameras_grab_together_never_an_old_queued_frame():
     pytest.importorskip("harvesters")
-    from gazefg.hw.cameras import GenicamCameras, default_cti
+    from gazefg.hw.cameras import GenicamCameras, viky_cti
 
-    cameras = GenicamCameras(default_cti(), ["VikyTL_DEV_red", "VikyTL_DEV_green", "VikyTL_DEV_blue"],
-                             ["left", "middle", "right"], width=640, height=480, pixel_format="Mono8")
+    cameras = GenicamCameras(viky_cti(), ["VikyTL_DEV_red", "VikyTL_DEV_green", "VikyTL_DEV_blue"],
+                             ["left", "middle", "right"], width=640, height=480, pixel_format="Mono8",
+                             frame_rate_hz=20.0)
     try:
-        grabs = [cameras.grab(2.0) for _ in range(3)]
+        grabs = []
+        for _ in range(3):
+            grabs.append(cameras.grab(2.0))
+            time.sleep(0.3)  # the cameras keep streaming: ~6 frames go by before the next grab
     finally:
         cameras.close()
     for frames in grabs:
         assert [f.camera for f in frames] == [0, 1, 2]
         assert all(f.image.shape == (480, 640) and f.image.dtype == np.uint8 for f in frames)
         assert max(f.stamp_s for f in frames) - min(f.stamp_s for f in frames) < 0.2
+    # Frame ids count the frames a camera sent: a grab that took the oldest of the frames queued since
+    # the last one (exposed while the pans swung) would be exactly one on; a new frame is ~6 on.
     ids = np.array([[f.frame_id for f in frames] for frames in grabs])
-    assert np.all(np.diff(ids, axis=0) >= 1)  # every grab is a new frame, never a queued old one
+    assert np.all(np.diff(ids, axis=0) >= 3), ids
 
 
-def test_genicam_frame_timeout_is_reported_not_waited_for():
+def test_genicam_drops_the_frame_waiting_at_a_grab_and_reports_a_timeout():
     pytest.importorskip("harvesters")
-    from gazefg.hw.cameras import GenicamCameras, default_cti
+    from gazefg.hw.cameras import GenicamCameras, viky_cti
 
-    cameras = GenicamCameras(default_cti(), ["VikyTL_DEV_red"], ["left"], frame_rate_hz=1.0)
+    cameras = GenicamCameras(viky_cti(), ["VikyTL_DEV_red"], ["left"], frame_rate_hz=3.0)  # every 0.33 s
     try:
-        cameras.grab(2.0)
+        first = cameras.grab(2.0)[0]  # returns as a frame arrives: the next one comes 0.33 s later
         tic = time.monotonic()
-        assert cameras.grab(0.05) == [None]
-        assert time.monotonic() - tic < 0.5
+        assert cameras.grab(0.05) == [None]  # none within the timeout: reported, not waited for
+        assert time.monotonic() - tic < 0.25
+        time.sleep(max(0.0, first.stamp_s + 0.43 - time.time()))  # the next frame has come and waits
+        tic = time.monotonic()
+        frame = cameras.grab(2.0)[0]
+        # not the waiting frame (exposed before the grab was asked for) but the one after it, ~0.23 s later
+        assert frame.frame_id == first.frame_id + 2 and time.monotonic() - tic > 0.1
     finally:
         cameras.close()
 
 
 def test_genicam_unknown_device_and_setting_are_named():
     pytest.importorskip("harvesters")
-    from gazefg.hw.cameras import GenicamCameras, default_cti
+    from gazefg.hw.cameras import GenicamCameras, viky_cti
 
     with pytest.raises(DeviceError, match=r"camera left: no GenICam device '12345'.*found: .*VikyTL_DEV_red"):
-        GenicamCameras(default_cti(), ["12345"], ["left"])
+        GenicamCameras(viky_cti(), ["12345"], ["left"])
     with pytest.raises(DeviceError, match=r"camera left: the device has no ExposureTime node"):
-        GenicamCameras(default_cti(), ["VikyTL_DEV_red"], ["left"], exposure_us=5000)
+        GenicamCameras(viky_cti(), ["VikyTL_DEV_red"], ["left"], exposure_us=5000)
 
 
 def test_opencv_sequences_and_replay_of_a_log(tmp_path):
@@ -141,8 +192,10 @@ def test_opencv_sequences_and_replay_of_a_log(tmp_path):
             frames = cameras.grab(1.0)
             grabbed.append(frames)
             log.frames(frames)
-            info = {"frames": {n: None if f is None else {"frame_id": f.frame_id, "stamp_s": f.stamp_s}
-                               for n, f in zip(["left", "middle", "right"], frames)}}
+            info = {}
+            for name, f in zip(["left", "middle", "right"], frames):
+                info[f"frame_{name}_id"] = -1 if f is None else f.frame_id
+                info[f"frame_{name}_stamp_s"] = float("nan") if f is None else f.stamp_s
             log.step(StepRecord(t, "a", (), 0, np.zeros((1, 2)), np.eye(2)[None], 0.0, 0, False, (0.0, 0.0),
                                 Decision("a"), np.zeros(3), None, None, None, 0.0, 0.0, info))
     finally:
