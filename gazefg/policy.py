@@ -94,9 +94,16 @@ class ActivePolicy(_PolicyBase):
         # row i: which modes differ from mode i; the last row (no previous mode): none
         m = len(rig.mode_names)
         self._changed = np.vstack((~np.eye(m, dtype=bool), np.zeros(m, dtype=bool)))
+        self._n_landmarks: int | None = None
+
+    def reset(self, rng: np.random.Generator) -> None:
+        super().reset(rng)
+        self._n_landmarks = None
 
     def choose(self, belief: Belief, control: Control, current: int) -> Decision:
-        n_landmarks = len(belief.landmarks()[0])  # the live belief: reading the copy would settle it
+        if self._n_landmarks is None:  # fixed for an episode; the live belief: reading a copy would settle it
+            self._n_landmarks = len(belief.landmarks()[0])
+        n_landmarks = self._n_landmarks
         predicted = belief.copy()
         predicted.predict(control, self.dt)
         targets = [current] if current + 1 >= n_landmarks else [current, current + 1]
@@ -105,7 +112,7 @@ class ActivePolicy(_PolicyBase):
         names = self.rig.mode_names
         changed = self._changed[names.index(self.previous)] if self.previous is not None else self._changed[-1]
         scores = total_reward(gains[0], gain_next, changed, self.weights)
-        best = int(np.argmax(scores))  # the first maximum: ties go to the earliest mode
+        best = int(scores.argmax())  # the first maximum: ties go to the earliest mode
         return self._decided(
             Decision(names[best], scores, gains[0], gain_next, self.weights.zeta * float(changed[best]))
         )

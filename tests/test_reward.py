@@ -64,6 +64,32 @@ def test_vectorised_hypothetical_updates_equal_filterpy_updates(offsets, W):
     np.testing.assert_allclose(fast, slow, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("rig_name", ["paper", "cone-across-pi"])
+def test_what_each_draw_would_yield_follows_the_rigs_cone_test(rig_name):
+    """The reward finds a centred rig's observations by direction (one search over the cone edges);
+    the information of every draw's observation set must be what the rig's own cone test implies:
+    none, one bearing (Λ = hhᵀ/σβ² at the mean), or n(n−1)/2 stereo pairs (Λ = pairs·W⁻¹)."""
+    from gazefg.models import bearing_jacobian
+    from gazefg.reward.mi import hypothetical_observations
+
+    rig = Rig.paper()
+    if rig_name == "cone-across-pi":  # a camera looking back across ±π, one seeing all around
+        cams = (Camera("back", np.deg2rad(100), 2.0), Camera("round", 2 * np.pi, 2.0), Camera("side", 0.6, 2.0))
+        rig = Rig(cams, {"x": (np.pi, 0.0, 1.2), "y": (-2.9, 0.0, -1.6), "z": (2.8, 0.0, 2.5)})
+    means = np.array([[1.0, 0.4], [-0.8, -0.3]])
+    draws = np.random.default_rng(3).uniform(-3.0, 3.0, (2, 4000, len(rig.mode_names), 2))
+    hyp = hypothetical_observations(rig, means, draws, np.random.default_rng(4))
+    seen = rig.visible_per_mode(draws).sum(axis=-1)  # (L, K, M): how many cameras contain each draw
+    got = hyp.info_matrix[np.arange(2)[:, None, None], hyp.column]  # (L, K, M, 2, 2)
+    h = bearing_jacobian(means)[:, 0]  # (L, 2)
+    bearing_info = h[:, :, None] * h[:, None, :] / rig.bearing_var
+    want = np.where((seen == 1)[..., None, None], bearing_info[:, None, None], 0.0)
+    pairs = (seen * (seen - 1) // 2)[..., None, None]
+    want = want + np.where(seen[..., None, None] >= 2, pairs * np.linalg.inv(rig.stereo_cov), 0.0)
+    assert set(np.unique(seen)) >= {0, 1, 2, 3}  # every kind of observation set is covered
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
 def test_n_stereo_looks_equal_one_look_at_their_average_with_noise_over_n():
     """The identity the reward relies on, checked with filterpy: three sequential updates with z_i and
     W equal one update with mean(z_i) and W/3."""

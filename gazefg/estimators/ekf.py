@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import copy as _copy
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -139,8 +139,15 @@ class EkfBelief(BeliefBase):
         if self._pending is None:
             return means, covs
         v, omega, dt = self._pending
-        F_s, _, Q = self._prediction_terms(means, v, omega, dt)
-        return transition(means, v, omega, dt), F_s @ covs @ F_s.T + Q
+        moved = transition(means, v, omega, dt)
+        c, s = math.cos(omega * dt), math.sin(omega * dt)
+        F_s = np.array([[c, s], [-s, c]])
+        # transition_jacobians' F_u from the moved points: its ω column is dt·(l'_y, −l'_x)
+        F_u = np.empty(covs.shape)
+        F_u[:, :, 0] = -dt * c, dt * s
+        F_u[:, :, 1] = moved[:, ::-1] * (dt, -dt)
+        Q = F_u @ effective_control_cov(v, omega, self.control_cov) @ np.swapaxes(F_u, -1, -2)
+        return moved, F_s @ covs @ F_s.T + Q
 
     def information_gains(
         self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
@@ -152,6 +159,7 @@ class EkfBelief(BeliefBase):
         # Both keep the filter objects until one writes: _own() clones them then. filterpy rebinds
         # x, P and its bookkeeping arrays on every predict/update and never writes into them, so
         # shallow clones of the filters are independent (tests/test_ekf.py checks it).
-        new = _copy.copy(self)
+        new = object.__new__(type(self))  # copy.copy's protocol costs more than the decision's arithmetic
+        new.__dict__.update(self.__dict__)
         new._shared = self._shared = True
         return new

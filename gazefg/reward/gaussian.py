@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+_EYE2 = np.eye(2)
+
 __all__ = ["inv", "logdet", "cholesky", "kl_shift_terms", "kl_of_shift", "information_update_kl_2d"]
 
 
@@ -81,23 +83,25 @@ def information_update_kl_2d(cov: np.ndarray, info: np.ndarray) -> np.ndarray:
     For each prior Σ (..., 2, 2) and added information Λ (..., V, 2, 2): the posterior
     ``Σ_post = (Σ⁻¹ + Λ)⁻¹``, the mean-free part ``c`` of KL(post ‖ prior) (:func:`kl_shift_terms`)
     and ``B = Σ_post Σ⁻¹ Σ_post``, so that a draw whose information vector is η (the posterior mean
-    moves by ``Σ_post η``) has ``KL = c + ½·ηᵀ B η``. Written on the three entries of symmetric
-    2 × 2 matrices: the reward calls this on a handful of matrices, where numpy's per-call overhead
-    is the whole cost.
+    moves by ``Σ_post η``) has ``KL = c + ½·ηᵀ B η``.
+
+    With ``A = I + ΣΛ``: ``Σ_post = A⁻¹Σ``, ``ln det Σ − ln det Σ_post = ln det A``,
+    ``tr(Σ⁻¹Σ_post) = tr A⁻¹ = tr A / det A`` and ``B = A⁻¹Σ_post`` — three tiny matmuls and one
+    closed-form inverse, because the reward calls this on a handful of matrices, where numpy's
+    per-call overhead is the whole cost.
 
     Returns:
         shape (..., V, 4): ``c, B₀₀, B₀₁, B₁₁``.
     """
-    pa, pb, pc = (np.asarray(cov, dtype=float)[..., None, i, j] for i, j in ((0, 0), (0, 1), (1, 1)))
-    det_p = pa * pc - pb * pb
-    ia, ib, ic = pc / det_p, -pb / det_p, pa / det_p  # Σ⁻¹
-    qa, qb, qc = ia + info[..., 0, 0], ib + info[..., 0, 1], ic + info[..., 1, 1]  # Σ_post⁻¹
-    det_q = qa * qc - qb * qb
-    sa, sb, sc = qc / det_q, -qb / det_q, qa / det_q  # Σ_post
-    ta, tb, tc, td = sa * ia + sb * ib, sa * ib + sb * ic, sb * ia + sc * ib, sb * ib + sc * ic  # Σ_post Σ⁻¹
-    out = np.empty(np.shape(sa) + (4,))
-    out[..., 0] = 0.5 * (ia * sa + 2.0 * ib * sb + ic * sc - 2.0 + np.log(det_p * det_q))
-    out[..., 1] = ta * sa + tb * sb
-    out[..., 2] = ta * sb + tb * sc
-    out[..., 3] = tc * sb + td * sc
+    cov = np.asarray(cov, dtype=float)[..., None, :, :]
+    A = cov @ info
+    A += _EYE2
+    a, b, c, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
+    det = a * d - b * c
+    A_inv = np.empty_like(A)
+    A_inv[..., 0, 0], A_inv[..., 0, 1], A_inv[..., 1, 0], A_inv[..., 1, 1] = d / det, -b / det, -c / det, a / det
+    B = A_inv @ (A_inv @ cov)
+    out = np.empty(det.shape + (4,))
+    out[..., 0] = 0.5 * ((a + d) / det - 2.0 + np.log(det))
+    out[..., 1], out[..., 2], out[..., 3] = B[..., 0, 0], B[..., 0, 1], B[..., 1, 1]
     return out

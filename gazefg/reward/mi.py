@@ -54,22 +54,34 @@ class HypotheticalObservations:
     info_vector: np.ndarray
 
 
+_TURN = np.array([-1.0, 1.0])  # (dy, dx) · _TURN = (−dy, dx)
+
+
 @dataclass(frozen=True, eq=False)
 class _RigConstants:
     """What the reward needs of a rig on every call, computed once per rig."""
 
     origins: np.ndarray  # (U, 2): the distinct camera positions bearings are measured from
-    centred: bool  # all cameras at the robot origin (the paper's rig)
     diagonal: bool  # W is diagonal
     powers: np.ndarray  # (C,): 2**c, to turn "which cameras see it" into one integer code
     column_by_code: np.ndarray  # (2**C,): observation set of each code
-    is_bearing: np.ndarray  # (1 + U + S,) float: 1 for bearing columns
+    bearing_scale: np.ndarray  # (1 + U + S,) float: 1/σβ² for bearing columns, 0 elsewhere
     origin_of: np.ndarray  # (1 + U + S,) int: the origin of a bearing column (0 elsewhere)
     pairs_of: np.ndarray  # (1 + U + S,) float: the stereo pair count of a column (0 elsewhere)
     pair_counts: tuple[int, ...]
     stereo_w_inv: np.ndarray
     stereo_w_inv_chol: np.ndarray  # W⁻¹·chol(W)
-    stereo_info: np.ndarray  # (S, 2, 2): n·W⁻¹ for each pair count n
+    stereo_w_inv_diag: np.ndarray  # (2,): the diagonal of W⁻¹
+    stereo_w_inv_chol_diag: np.ndarray  # (2,): the diagonal of W⁻¹·chol(W)
+    info_template: np.ndarray  # (1, 1 + U + S, 2, 2): n·W⁻¹ in the stereo columns, zero elsewhere
+    # A centred rig whose cameras share one range sees by direction alone: between consecutive cone
+    # edges (``breaks``, sorted, rad) every mode's observation set is fixed (``sector_columns``,
+    # (len(breaks) + 1, M); row i holds for directions in (breaks[i−1], breaks[i]], rows 0 and last for
+    # the sector across ±π), so one arctan2 and one search replace a cone test per camera and mode.
+    breaks: np.ndarray | None
+    sector_columns: np.ndarray | None
+    range_sq: float  # r_max², m²
+    mode_order: np.ndarray  # (M,): 0 … M − 1
 
 
 @lru_cache(maxsize=16)
@@ -86,17 +98,31 @@ def _constants(rig: Rig) -> _RigConstants:
         n = len(seen)
         by_code[code] = 1 + camera_origin[seen[0]] if n == 1 else 1 + U + pair_counts.index(n * (n - 1) // 2)
     columns = 1 + U + len(pair_counts)
-    is_bearing = np.zeros(columns)
-    is_bearing[1 : 1 + U] = 1.0
+    bearing_scale = np.zeros(columns)
+    bearing_scale[1 : 1 + U] = 1.0 / rig.bearing_var
     origin_of = np.zeros(columns, dtype=np.intp)
     origin_of[1 : 1 + U] = np.arange(U)
     pairs_of = np.zeros(columns)
     pairs_of[1 + U :] = pair_counts
     w_inv = np.linalg.inv(rig.stereo_cov)
+    w_inv_chol = w_inv @ np.linalg.cholesky(rig.stereo_cov)
+    template = np.zeros((1, columns, 2, 2))
+    template[0, 1 + U :] = np.multiply.outer(np.array(pair_counts, dtype=float), w_inv)
+    centred = bool(U == 1 and not origins.any())
+    ranges = {c.range_m for c in rig.cameras}
+    breaks = sectors = None
+    if centred and len(ranges) == 1:
+        half = np.array([c.fov_rad / 2.0 for c in rig.cameras])
+        breaks = np.unique(wrap_angle(rig.gazes[..., None] + np.multiply.outer(half, [-1.0, 1.0])))
+        across = wrap_angle(breaks[-1] + (2.0 * np.pi - (breaks[-1] - breaks[0])) / 2.0)  # inside the ±π sector
+        middle = np.concatenate(([across], (breaks[:-1] + breaks[1:]) / 2.0, [across]))
+        probe = 0.5 * min(ranges) * np.column_stack((np.cos(middle), np.sin(middle)))[:, None, :]
+        sectors = by_code[rig.visible_per_mode(probe) @ (2 ** np.arange(n_cam))]  # the rig's own cone test
     return _RigConstants(
-        origins, bool(U == 1 and not origins.any()), bool(rig.stereo_cov[0, 1] == 0 and rig.stereo_cov[1, 0] == 0),
-        2 ** np.arange(n_cam), by_code, is_bearing, origin_of, pairs_of, pair_counts, w_inv,
-        w_inv @ np.linalg.cholesky(rig.stereo_cov), np.multiply.outer(np.array(pair_counts, dtype=float), w_inv),
+        origins, bool(rig.stereo_cov[0, 1] == 0 and rig.stereo_cov[1, 0] == 0),
+        2 ** np.arange(n_cam), by_code, bearing_scale, origin_of, pairs_of, pair_counts, w_inv, w_inv_chol,
+        np.diag(w_inv).copy(), np.diag(w_inv_chol).copy(), template, breaks, sectors, min(ranges) ** 2,
+        np.arange(len(rig.mode_names)),
     )
 
 
@@ -105,10 +131,8 @@ def draw_positions(means: np.ndarray, covs: np.ndarray, n_modes: int, samples: i
     """K independent draws per landmark and mode from N(μ, Σ): shape (L, K, M, 2)."""
     L = len(means)
     n = rng.standard_normal((L, samples * n_modes, 2))
-    chol = cholesky(covs)[:, None]  # (L, 1, 2, 2); components keep numpy off its slow tiny-matmul path
-    out = np.empty_like(n)
-    out[..., 0] = means[:, None, 0] + chol[..., 0, 0] * n[..., 0]
-    out[..., 1] = means[:, None, 1] + chol[..., 1, 0] * n[..., 0] + chol[..., 1, 1] * n[..., 1]
+    chol = cholesky(covs)[:, None]  # (L, 1, 2, 2); by columns: numpy's matmul is slow on tiny matrices
+    out = means[:, None, :] + n[..., :1] * chol[..., 0] + n[..., 1:] * chol[..., 1]
     return out.reshape(L, samples, n_modes, 2)
 
 
@@ -128,40 +152,45 @@ def hypothetical_observations(
     L, K, M, _ = draws.shape
     const = _constants(rig)
     U = len(const.origins)
-    column = const.column_by_code[rig.visible_per_mode(draws) @ const.powers]  # (L, K, M)
-    lane = np.arange(L)[:, None, None]
     x, y = draws[..., 0], draws[..., 1]
+    if const.breaks is not None:
+        direction = np.arctan2(y, x)  # (L, K, M), also each draw's bearing
+        column = const.sector_columns[np.searchsorted(const.breaks, direction), const.mode_order]
+        column = np.where(x * x + y * y <= const.range_sq, column, 0)
+    else:
+        column = const.column_by_code[rig.visible_per_mode(draws) @ const.powers]  # (L, K, M)
 
     # Bearings: H = [−dy, dx]/‖d‖² at the mean (models.bearing_jacobian), the innovation wrapped.
-    # Written per component and gathered per draw: numpy's batched matmul is slow on 2-vectors.
-    dx = means[:, None, 0] - const.origins[:, 0]  # (L, U)
-    dy = means[:, None, 1] - const.origins[:, 1]
-    r2 = np.maximum(dx * dx + dy * dy, 1e-12)
-    h = np.empty(dx.shape + (2,))  # (L, U, 2)
-    h[..., 0], h[..., 1] = -dy / r2, dx / r2
-    inv_var = 1.0 / rig.bearing_var
-    info = np.zeros((L, 1 + U + len(const.pair_counts), 2, 2))
-    info[:, 1 : 1 + U] = inv_var * h[..., :, None] * h[..., None, :]
-    info[:, 1 + U :] = const.stereo_info
-    origin = const.origin_of[column] if U > 1 else 0  # (L, K, M): each draw's bearing origin
-    bx, by = (x, y) if const.centred else (x - const.origins[origin, 0], y - const.origins[origin, 1])
-    innovation = wrap_angle(np.arctan2(by, bx) + np.sqrt(rig.bearing_var) * rng.standard_normal((L, K, M))
-                            - np.arctan2(dy, dx)[lane, origin])
-    along = (const.is_bearing[column] * inv_var * innovation)[..., None] * h[lane, origin]  # (L, K, M, 2)
+    # Written per component, and gathered per draw only when the cameras sit at several places:
+    # numpy's batched matmul and fancy indexing cost more than the arithmetic on these tiny arrays.
+    d = means[:, None, :] - const.origins  # (L, U, 2)
+    r2 = np.maximum(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1], 1e-12)
+    h = d[..., ::-1] * (_TURN / r2[..., None])  # (L, U, 2): [−dy, dx]/‖d‖²
+    info = const.info_template.repeat(L, axis=0)  # (L, 1 + U + S, 2, 2): stereo columns filled
+    info[:, 1 : 1 + U] = h[..., :, None] * (h[..., None, :] / rig.bearing_var)
+    predicted = np.arctan2(d[..., 1], d[..., 0])  # (L, U)
+    noise = np.sqrt(rig.bearing_var) * rng.standard_normal((L, K, M))
+    if U == 1:  # broadcast the one origin's prediction and H over the draws
+        at_mean, h_of = predicted[:, :1, None], h[:, None]
+        if const.breaks is None:
+            direction = np.arctan2(y - const.origins[0, 1], x - const.origins[0, 0])
+    else:
+        lane = np.arange(L)[:, None, None]
+        origin = const.origin_of[column]  # (L, K, M): each draw's bearing origin
+        at_mean, h_of = predicted[lane, origin], h[lane, origin]
+        direction = np.arctan2(y - const.origins[origin, 1], x - const.origins[origin, 0])
+    innovation = wrap_angle(direction + noise - at_mean)
+    along = (const.bearing_scale[column] * innovation)[..., None] * h_of  # (L, K, M, 2)
 
     # Stereo: n looks with noise W each carry exactly the information of their average, one look with
     # noise W/n: Λ = n·W⁻¹ and η = n·W⁻¹(z̄ − μ) with z̄ = x + chol(W/n)·ν. n = 0 off stereo columns.
     nu = rng.standard_normal((L, K, M, 2))
-    n = const.pairs_of[column]
-    w, a = const.stereo_w_inv, const.stereo_w_inv_chol
-    ex, ey = x - means[:, None, None, 0], y - means[:, None, None, 1]
-    root_n = np.sqrt(n)
-    if const.diagonal:  # the usual W = diag(σx², σy²): half the products are zero
-        along[..., 0] += n * w[0, 0] * ex + root_n * a[0, 0] * nu[..., 0]
-        along[..., 1] += n * w[1, 1] * ey + root_n * a[1, 1] * nu[..., 1]
+    n = const.pairs_of[column][..., None]
+    error = draws - means[:, None, None, :]
+    if const.diagonal:  # the usual W = diag(σx², σy²): elementwise, no matmul
+        along += n * (const.stereo_w_inv_diag * error) + np.sqrt(n) * (const.stereo_w_inv_chol_diag * nu)
     else:
-        along[..., 0] += n * (w[0, 0] * ex + w[0, 1] * ey) + root_n * (a[0, 0] * nu[..., 0] + a[0, 1] * nu[..., 1])
-        along[..., 1] += n * (w[1, 0] * ex + w[1, 1] * ey) + root_n * (a[1, 0] * nu[..., 0] + a[1, 1] * nu[..., 1])
+        along += n * (error @ const.stereo_w_inv.T) + np.sqrt(n) * (nu @ const.stereo_w_inv_chol.T)
     return HypotheticalObservations(column, info, along)
 
 
@@ -199,4 +228,4 @@ def landmark_information_gains(
     means: np.ndarray, covs: np.ndarray, rig: Rig, samples: int, rng: np.random.Generator
 ) -> np.ndarray:
     """Monte-Carlo MI (nats) of every mode for independent 2-D landmark beliefs: shape (L, M)."""
-    return landmark_kl_samples(means, covs, rig, samples, rng).mean(axis=1)
+    return landmark_kl_samples(means, covs, rig, samples, rng).sum(axis=1) / samples  # = mean, without its overhead
