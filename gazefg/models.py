@@ -85,22 +85,27 @@ def transition(points: np.ndarray, v: float, omega: float, dt: float) -> np.ndar
     return out
 
 
-def transition_jacobians(points: np.ndarray, v: float, omega: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def transition_jacobians(points: np.ndarray, v: float, omega: float, dt: float,
+                         moved: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Jacobians of :func:`transition` with respect to the point and to the control ``(v, ω)``.
 
+    Args:
+        points, v, omega, dt: as for :func:`transition`.
+        moved: ``transition(points, v, omega, dt)`` if the caller has it already: the ω column of
+            ``F_u`` is ``dt·(l'_y, −l'_x)`` of the moved point ``l'``.
     Returns:
         ``F_s`` shape (2, 2) (the same for every point: ``R(−Δθ)``) and ``F_u`` shape (..., 2, 2).
     """
     points = np.asarray(points, dtype=float)
+    if moved is None:
+        moved = transition(points, v, omega, dt)
     c, s = _cos_sin(omega * dt)
     F_s = np.array([[c, s], [-s, c]])
-    x, y = points[..., 0], points[..., 1]
     F_u = np.empty(points.shape + (2,))
     # column 0: d/dv of −(Δx, Δy); column 1: d/dω of R(−ωdt)·l − (Δx, Δy)
     F_u[..., 0, 0] = -dt * c
     F_u[..., 1, 0] = dt * s
-    F_u[..., 0, 1] = dt * (-s * x + c * y) + v * dt * dt * s
-    F_u[..., 1, 1] = dt * (-c * x - s * y) + v * dt * dt * c
+    F_u[..., :, 1] = moved[..., ::-1] * (dt, -dt)
     return F_s, F_u
 
 

@@ -94,16 +94,9 @@ class ActivePolicy(_PolicyBase):
         # row i: which modes differ from mode i; the last row (no previous mode): none
         m = len(rig.mode_names)
         self._changed = np.vstack((~np.eye(m, dtype=bool), np.zeros(m, dtype=bool)))
-        self._n_landmarks: int | None = None
-
-    def reset(self, rng: np.random.Generator) -> None:
-        super().reset(rng)
-        self._n_landmarks = None
 
     def choose(self, belief: Belief, control: Control, current: int) -> Decision:
-        if self._n_landmarks is None:  # fixed for an episode; the live belief: reading a copy would settle it
-            self._n_landmarks = len(belief.landmarks()[0])
-        n_landmarks = self._n_landmarks
+        n_landmarks = len(belief.landmarks()[0])  # the live belief: reading the copy would settle it
         predicted = belief.copy()
         predicted.predict(control, self.dt)
         targets = [current] if current + 1 >= n_landmarks else [current, current + 1]

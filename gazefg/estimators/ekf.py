@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -81,16 +80,17 @@ class EkfBelief(BeliefBase):
         self._own()
         v, omega, dt = self._pending
         self._pending = None
-        means = np.array([kf.x for kf in self._filters])
-        F_s, F_u, Q = self._prediction_terms(means, v, omega, dt)
-        for kf, Q_j, x_next in zip(self._filters, Q, transition(means, v, omega, dt)):
+        moved, F_s, Q = self._prediction_terms(np.array([kf.x for kf in self._filters]), v, omega, dt)
+        for kf, Q_j, x_next in zip(self._filters, Q, moved):
             kf.F, kf.Q = F_s, Q_j
             kf.predict(u=x_next)
 
     def _prediction_terms(self, means: np.ndarray, v: float, omega: float, dt: float):
-        F_s, F_u = transition_jacobians(means, v, omega, dt)
+        """The transitioned means (N, 2), ``F_s`` (2, 2) and each landmark's ``F_u Q F_uᵀ`` (N, 2, 2)."""
+        moved = transition(means, v, omega, dt)
+        F_s, F_u = transition_jacobians(means, v, omega, dt, moved)
         Q = F_u @ effective_control_cov(v, omega, self.control_cov) @ np.swapaxes(F_u, -1, -2)
-        return F_s, F_u, Q
+        return moved, F_s, Q
 
     # --- the live belief -------------------------------------------------------------------------
     def predict(self, control: Control, dt: float) -> None:
@@ -138,15 +138,7 @@ class EkfBelief(BeliefBase):
         covs = np.array([kf.P for kf in chosen])
         if self._pending is None:
             return means, covs
-        v, omega, dt = self._pending
-        moved = transition(means, v, omega, dt)
-        c, s = math.cos(omega * dt), math.sin(omega * dt)
-        F_s = np.array([[c, s], [-s, c]])
-        # transition_jacobians' F_u from the moved points: its ω column is dt·(l'_y, −l'_x)
-        F_u = np.empty(covs.shape)
-        F_u[:, :, 0] = -dt * c, dt * s
-        F_u[:, :, 1] = moved[:, ::-1] * (dt, -dt)
-        Q = F_u @ effective_control_cov(v, omega, self.control_cov) @ np.swapaxes(F_u, -1, -2)
+        moved, F_s, Q = self._prediction_terms(means, *self._pending)
         return moved, F_s @ covs @ F_s.T + Q
 
     def information_gains(
