@@ -46,16 +46,23 @@ def test_kl_divergence_against_monte_carlo():
 
 
 @pytest.mark.parametrize(
-    "offsets,W",
-    [(None, None), ([(0.05, 0.15), (0.05, 0.0), (0.05, -0.15)], [[0.01, 0.004], [0.004, 0.02]])],
-    ids=["paper-rig", "offset-cameras-correlated-noise"],
+    "offsets,W,ranges",
+    [
+        (None, None, None),  # one position at the origin, one range: the cone lookup by direction
+        ([(0.05, 0.15), (0.05, 0.0), (0.05, -0.15)], [[0.01, 0.004], [0.004, 0.02]], None),
+        ([(0.1, 0.05)] * 3, None, None),  # one camera position, not the origin
+        (None, None, (2.5, 2.0, 3.0)),  # centred, ranges differ: the cone test per camera
+    ],
+    ids=["paper-rig", "offset-cameras-correlated-noise", "shared-offset", "centred-mixed-ranges"],
 )
-def test_vectorised_hypothetical_updates_equal_filterpy_updates(offsets, W):
+def test_vectorised_hypothetical_updates_equal_filterpy_updates(offsets, W, ranges):
     """Every draw's KL, all modes: the batch (information form) equals a filterpy EKF per draw."""
     rig = Rig.paper()
-    if offsets:
-        cams = tuple(Camera(c.name, c.fov_rad, c.range_m, o) for c, o in zip(rig.cameras, offsets))
-        rig = Rig(cams, rig.modes, np.array(W), rig.bearing_var)
+    if offsets or ranges:
+        offsets = offsets or [c.offset_m for c in rig.cameras]
+        ranges = ranges or [c.range_m for c in rig.cameras]
+        cams = tuple(Camera(c.name, c.fov_rad, r, o) for c, o, r in zip(rig.cameras, offsets, ranges))
+        rig = Rig(cams, rig.modes, np.array(W) if W else rig.stereo_cov, rig.bearing_var)
     means = np.array([[2.0, 0.2], [1.0, 1.5], [-0.2, 0.9]])  # the last one behind-left: bearings wrap
     covs = SPD
     fast = landmark_kl_samples(means, covs, rig, 40, np.random.default_rng(11))

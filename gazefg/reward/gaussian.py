@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-_EYE2 = np.eye(2)
-
 __all__ = ["inv", "logdet", "cholesky", "kl_shift_terms", "kl_of_shift", "information_update_kl_2d"]
+
+_EYE2 = np.eye(2)
 
 
 def inv(A: np.ndarray) -> np.ndarray:

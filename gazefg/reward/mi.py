@@ -62,17 +62,14 @@ class _RigConstants:
     """What the reward needs of a rig on every call, computed once per rig."""
 
     origins: np.ndarray  # (U, 2): the distinct camera positions bearings are measured from
-    diagonal: bool  # W is diagonal
     powers: np.ndarray  # (C,): 2**c, to turn "which cameras see it" into one integer code
     column_by_code: np.ndarray  # (2**C,): observation set of each code
     bearing_scale: np.ndarray  # (1 + U + S,) float: 1/σβ² for bearing columns, 0 elsewhere
     origin_of: np.ndarray  # (1 + U + S,) int: the origin of a bearing column (0 elsewhere)
     pairs_of: np.ndarray  # (1 + U + S,) float: the stereo pair count of a column (0 elsewhere)
-    pair_counts: tuple[int, ...]
-    stereo_w_inv: np.ndarray
-    stereo_w_inv_chol: np.ndarray  # W⁻¹·chol(W)
-    stereo_w_inv_diag: np.ndarray  # (2,): the diagonal of W⁻¹
-    stereo_w_inv_chol_diag: np.ndarray  # (2,): the diagonal of W⁻¹·chol(W)
+    stereo_w_inv: np.ndarray  # (2, 2): W⁻¹
+    stereo_w_inv_chol: np.ndarray  # (2, 2): W⁻¹·chol(W)
+    stereo_diag: tuple[np.ndarray, np.ndarray] | None  # the diagonals (2,) of both when W is diagonal
     info_template: np.ndarray  # (1, 1 + U + S, 2, 2): n·W⁻¹ in the stereo columns, zero elsewhere
     # A centred rig whose cameras share one range sees by direction alone: between consecutive cone
     # edges (``breaks``, sorted, rad) every mode's observation set is fixed (``sector_columns``,
@@ -80,13 +77,14 @@ class _RigConstants:
     # the sector across ±π), so one arctan2 and one search replace a cone test per camera and mode.
     breaks: np.ndarray | None
     sector_columns: np.ndarray | None
-    range_sq: float  # r_max², m²
+    range_sq: float  # r_max², m² (used with ``breaks`` only)
     mode_order: np.ndarray  # (M,): 0 … M − 1
 
 
 @lru_cache(maxsize=16)
 def _constants(rig: Rig) -> _RigConstants:
     n_cam = len(rig.cameras)
+    powers = 2 ** np.arange(n_cam)
     # Cameras at the same place measure the same bearing: one observation set for them.
     origins, camera_origin = np.unique(rig.camera_offsets, axis=0, return_inverse=True)
     camera_origin = np.asarray(camera_origin, dtype=np.intp).reshape(-1)
@@ -117,12 +115,12 @@ def _constants(rig: Rig) -> _RigConstants:
         across = wrap_angle(breaks[-1] + (2.0 * np.pi - (breaks[-1] - breaks[0])) / 2.0)  # inside the ±π sector
         middle = np.concatenate(([across], (breaks[:-1] + breaks[1:]) / 2.0, [across]))
         probe = 0.5 * min(ranges) * np.column_stack((np.cos(middle), np.sin(middle)))[:, None, :]
-        sectors = by_code[rig.visible_per_mode(probe) @ (2 ** np.arange(n_cam))]  # the rig's own cone test
+        sectors = by_code[rig.visible_per_mode(probe) @ powers]  # the rig's own cone test
+    diagonal = rig.stereo_cov[0, 1] == 0 and rig.stereo_cov[1, 0] == 0
     return _RigConstants(
-        origins, bool(rig.stereo_cov[0, 1] == 0 and rig.stereo_cov[1, 0] == 0),
-        2 ** np.arange(n_cam), by_code, bearing_scale, origin_of, pairs_of, pair_counts, w_inv, w_inv_chol,
-        np.diag(w_inv).copy(), np.diag(w_inv_chol).copy(), template, breaks, sectors, min(ranges) ** 2,
-        np.arange(len(rig.mode_names)),
+        origins, powers, by_code, bearing_scale, origin_of, pairs_of, w_inv, w_inv_chol,
+        (np.diag(w_inv).copy(), np.diag(w_inv_chol).copy()) if diagonal else None, template, breaks, sectors,
+        min(ranges) ** 2, np.arange(len(rig.mode_names)),
     )
 
 
@@ -187,8 +185,9 @@ def hypothetical_observations(
     nu = rng.standard_normal((L, K, M, 2))
     n = const.pairs_of[column][..., None]
     error = draws - means[:, None, None, :]
-    if const.diagonal:  # the usual W = diag(σx², σy²): elementwise, no matmul
-        along += n * (const.stereo_w_inv_diag * error) + np.sqrt(n) * (const.stereo_w_inv_chol_diag * nu)
+    if const.stereo_diag is not None:  # the usual W = diag(σx², σy²): elementwise, no matmul
+        w_inv, w_inv_chol = const.stereo_diag
+        along += n * (w_inv * error) + np.sqrt(n) * (w_inv_chol * nu)
     else:
         along += n * (error @ const.stereo_w_inv.T) + np.sqrt(n) * (nu @ const.stereo_w_inv_chol.T)
     return HypotheticalObservations(column, info, along)
