@@ -13,13 +13,12 @@ from collections.abc import Sequence
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
-from scipy.linalg import block_diag
 
 from ..belief import as_prior, check_control_cov, check_landmarks
 from ..errors import EstimatorError
 from ..models import PAPER_CONTROL_COV, angle_residual, bearing, bearing_jacobian, effective_control_cov, pose_step
 from ..types import Control, Observation
-from .joint import POSE_DIM, JointBeliefBase, robot_frame_jacobian
+from .joint import POSE_DIM, JointBeliefBase, initial_moments, robot_frame_jacobian
 
 __all__ = ["SlamFilter", "EkfSlamBelief"]
 
@@ -88,8 +87,7 @@ class EkfSlamBelief(JointBeliefBase):
                  control_cov: np.ndarray = PAPER_CONTROL_COV):
         means, covs = as_prior(prior_means, prior_covs)
         self.control_cov = check_control_cov(control_cov)
-        self.filter = SlamFilter(np.concatenate((np.zeros(POSE_DIM), means.reshape(-1))),
-                                 block_diag(np.zeros((POSE_DIM, POSE_DIM)), *covs))
+        self.filter = SlamFilter(*initial_moments(means, covs))
         self._changed()
 
     def _joint_moments(self) -> tuple[np.ndarray, np.ndarray]:

@@ -18,16 +18,31 @@ import copy as _copy
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.linalg import block_diag
 
 from ..belief import BeliefBase
 from ..models import gaussian_entropy
 from ..reward.joint import joint_information_gains
 from ..rig import Rig
 
-__all__ = ["POSE_DIM", "robot_frame_jacobian", "robot_frame_joint", "JointBeliefBase"]
+__all__ = ["POSE_DIM", "initial_moments", "robot_frame_jacobian", "robot_frame_joint", "JointBeliefBase"]
 
 #: Length of the pose part of the joint state: (x, y, θ).
 POSE_DIM = 3
+
+
+def initial_moments(means: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The joint world-frame Gaussian at the start of an episode: the pose (0, 0, 0), known exactly,
+    then the landmark priors, independent of one another.
+
+    Args:
+        means: landmark prior means, shape (N, 2), m (the start robot frame is the world frame).
+        covs: their covariances, shape (N, 2, 2), m².
+    Returns:
+        the mean (3 + 2N,) and the block-diagonal covariance (3 + 2N, 3 + 2N).
+    """
+    state = np.concatenate((np.zeros(POSE_DIM), np.asarray(means, dtype=float).reshape(-1)))
+    return state, block_diag(np.zeros((POSE_DIM, POSE_DIM)), *np.asarray(covs, dtype=float))
 
 
 def robot_frame_jacobian(state: np.ndarray, landmarks: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:

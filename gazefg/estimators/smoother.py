@@ -45,14 +45,13 @@ from collections.abc import Callable, Sequence
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L, X
-from scipy.linalg import block_diag
 
 from ..belief import as_prior, check_control_cov
 from ..errors import ConfigError, EstimatorError
 from ..models import PAPER_CONTROL_COV, bearing, bearing_jacobian, effective_control_cov, wrap_angle
 from ..types import Control, Observation
 from .ekf_slam import SlamFilter
-from .joint import POSE_DIM, JointBeliefBase
+from .joint import POSE_DIM, JointBeliefBase, initial_moments
 
 __all__ = ["SmootherBelief"]
 
@@ -210,8 +209,7 @@ class SmootherBelief(JointBeliefBase):
             values.insert(L(j), m)
         self._graph.update(factors, values, {key: 0.0 for key in values.keys()})
         # The prior itself, exactly (the graph's start-pose prior differs by σ² = 1e-12).
-        self.summary = SlamFilter(np.concatenate((np.zeros(POSE_DIM), means.reshape(-1))),
-                                  block_diag(np.zeros((POSE_DIM, POSE_DIM)), *covs))
+        self.summary = SlamFilter(*initial_moments(means, covs))
         self._changed()
 
     def _joint_moments(self) -> tuple[np.ndarray, np.ndarray]:
