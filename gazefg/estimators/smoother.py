@@ -46,7 +46,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L, X
 
-from ..belief import as_prior, check_control_cov
+from ..belief import as_prior, check_control_cov, check_landmarks
 from ..errors import ConfigError, EstimatorError
 from ..models import PAPER_CONTROL_COV, bearing, bearing_jacobian, effective_control_cov, wrap_angle
 from ..types import Control, Observation
@@ -237,6 +237,7 @@ class SmootherBelief(JointBeliefBase):
     def update(self, observations: Sequence[Observation]) -> None:
         if not observations:
             return
+        check_landmarks(observations, self.n_landmarks)
         factors, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         stamps: dict[int, float] = {}
         for factor, k, initial in self._queued:
@@ -263,10 +264,6 @@ class SmootherBelief(JointBeliefBase):
         pose_key = X(self._pose)
         stereo_info: dict[int, list[np.ndarray]] = defaultdict(lambda: [np.zeros((2, 2)), np.zeros(2)])
         for obs in observations:
-            if not 0 <= obs.landmark < self.n_landmarks:
-                raise EstimatorError(
-                    f"observation of landmark index {obs.landmark}, but the belief tracks {self.n_landmarks}"
-                )
             if obs.kind == "stereo":
                 w_inv = np.linalg.inv(obs.noise)
                 stereo_info[obs.landmark][0] += w_inv
