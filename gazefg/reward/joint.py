@@ -94,18 +94,23 @@ def joint_kl_samples(
     _, first, which = np.unique(pattern.view(np.dtype((np.void, s))).reshape(-1), return_index=True,
                                 return_inverse=True)
     patterns, which = pattern[first].astype(np.intp), which.reshape(-1)
+    n_patterns = len(patterns)
     lam_blocks = hyp.info_matrix[seen][np.arange(s), patterns]  # (P, s, 2, 2); column 0 is zero
-    lam = np.einsum("psab,sr->psarb", lam_blocks, np.eye(s)).reshape(len(patterns), 2 * s, 2 * s)
 
     rows_s = block_indices(seen).reshape(-1)
     rows_t = block_indices(targets)
     c_ss = cov[np.ix_(rows_s, rows_s)]
-    c_ts = cov[rows_t.reshape(-1)][:, rows_s].reshape(n_targets, 2, 2 * s)
+    c_st = cov[rows_s][:, rows_t.reshape(-1)]  # (2s, 2T): the targets side by side
     c_tt = cov[rows_t[:, :, None], rows_t[:, None, :]]  # (T, 2, 2)
-    a = np.eye(2 * s) + lam @ c_ss  # (P, 2s, 2s)
-    # G = C_tS A⁻¹, solved as Aᵀ Gᵀ = C_Stᵀ for every pattern and target: (P, T, 2, 2s).
-    gain = np.swapaxes(np.linalg.solve(np.swapaxes(a, -1, -2)[:, None], np.swapaxes(c_ts, -1, -2)[None]), -1, -2)
-    post = c_tt - gain @ lam[:, None] @ np.swapaxes(c_ts, -1, -2)[None]
+    # Λ_S is block-diagonal, so Λ_S C_SS and Λ_S C_St are s products of a 2 × 2 block with two rows.
+    a = np.eye(2 * s) + (lam_blocks @ c_ss.reshape(s, 2, 2 * s)[None]).reshape(n_patterns, 2 * s, 2 * s)
+    lam_c_st = (lam_blocks @ c_st.reshape(s, 2, 2 * n_targets)[None]).reshape(n_patterns, 2 * s, 2 * n_targets)
+    # G = C_tS A⁻¹, solved as Aᵀ Gᵀ = C_St: one factorisation per pattern for all targets at once.
+    gain_t = np.linalg.solve(np.swapaxes(a, -1, -2), np.broadcast_to(c_st, (n_patterns, 2 * s, 2 * n_targets)))
+    # Split the columns by target: G (P, T, 2, 2s) and Λ_S C_St (P, T, 2s, 2).
+    gain = np.swapaxes(gain_t.reshape(n_patterns, 2 * s, n_targets, 2), 1, 2).swapaxes(-1, -2)
+    lam_c_st = np.swapaxes(lam_c_st.reshape(n_patterns, 2 * s, n_targets, 2), 1, 2)  # (P, T, 2s, 2)
+    post = c_tt - gain @ lam_c_st
     post = 0.5 * (post + np.swapaxes(post, -1, -2))
 
     # 4. Per draw: the target's mean shift G η_S and the closed-form KL.
