@@ -85,12 +85,16 @@ def robot_frame_joint(state: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, n
 
 
 class JointBeliefBase(BeliefBase):
-    """A belief held as a joint world-frame Gaussian; subclasses keep ``state`` and ``cov`` current.
+    """A belief held as a joint world-frame Gaussian. Subclasses return its mean and covariance from
+    :meth:`_joint_moments` and call :meth:`_changed` after every change of them.
 
-    Everything the loop and the policy read is derived from them here: the robot-frame landmarks
-    (cached until the next change — the loop, the navigator and the policy all ask each step), the
-    joint entropy and the joint MI.
+    Everything the loop and the policy read is derived from those moments here: the robot-frame
+    landmarks (cached until the next change — the loop, the navigator and the policy all ask each
+    step), the joint entropy and the joint MI.
     """
+
+    #: The robot-frame belief (means, joint covariance), read-only arrays; None until asked for.
+    _robot_cache: tuple[np.ndarray, np.ndarray] | None = None
 
     def _joint_moments(self) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - abstract
         """The joint world-frame mean (3 + 2N,) and covariance (3 + 2N, 3 + 2N)."""
@@ -98,11 +102,11 @@ class JointBeliefBase(BeliefBase):
 
     def _changed(self) -> None:
         """Forget the cached robot-frame belief (call after every change of the joint moments)."""
-        self._robot_cache: tuple[np.ndarray, np.ndarray] | None = None
+        self._robot_cache = None
 
     def robot_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """All landmarks in the current robot frame: means (N, 2), m, joint covariance (2N, 2N), m²."""
-        if getattr(self, "_robot_cache", None) is None:
+        if self._robot_cache is None:
             means, joint = robot_frame_joint(*self._joint_moments())
             means.setflags(write=False)  # shared by copies and callers: nobody may change it
             joint.setflags(write=False)
@@ -127,6 +131,5 @@ class JointBeliefBase(BeliefBase):
         return joint_information_gains(means, joint, list(landmarks), rig, samples, rng)
 
     def copy(self):
-        new = _copy.copy(self)
-        new._robot_cache = self._robot_cache  # immutable once computed: sharing it is safe
-        return new
+        # The shallow copy shares the robot-frame cache: immutable once computed, sharing it is safe.
+        return _copy.copy(self)
