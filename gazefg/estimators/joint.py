@@ -21,7 +21,7 @@ import numpy as np
 from scipy.linalg import block_diag
 
 from ..belief import BeliefBase
-from ..models import gaussian_entropy
+from ..models import gaussian_entropy, to_robot_frame
 from ..reward.joint import joint_information_gains
 from ..rig import Rig
 
@@ -58,9 +58,9 @@ def robot_frame_jacobian(state: np.ndarray, landmarks: Sequence[int] | None = No
     state = np.asarray(state, dtype=float)
     n = (len(state) - POSE_DIM) // 2
     idx = np.arange(n) if landmarks is None else np.asarray(landmarks, dtype=np.intp)
+    r = to_robot_frame(state[POSE_DIM:].reshape(n, 2)[idx], state[:POSE_DIM])
     c, s = np.cos(state[2]), np.sin(state[2])
-    r_t = np.array([[c, s], [-s, c]])  # world → robot rotation R(θ)ᵀ
-    r = (state[POSE_DIM:].reshape(n, 2)[idx] - state[:2]) @ r_t.T
+    r_t = np.array([[c, s], [-s, c]])  # world → robot rotation R(θ)ᵀ, for the Jacobian
     jac = np.zeros((2 * len(idx), len(state)))
     jac[:, :2] = np.tile(-r_t, (len(idx), 1))
     jac[0::2, 2] = r[:, 1]
