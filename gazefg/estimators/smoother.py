@@ -48,7 +48,7 @@ from gtsam.symbol_shorthand import L, X
 
 from ..belief import as_prior, check_control_cov, check_landmarks
 from ..errors import ConfigError, EstimatorError
-from ..models import PAPER_CONTROL_COV, bearing, bearing_jacobian, effective_control_cov, wrap_angle
+from ..models import PAPER_CONTROL_COV, angle_residual, bearing, bearing_jacobian, effective_control_cov
 from ..types import Control, Observation
 from .ekf_slam import SlamFilter
 from .joint import POSE_DIM, JointBeliefBase, initial_moments
@@ -101,7 +101,8 @@ def _point_residual(z: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, n
 
 
 def _bearing_residual(beta: float, origin: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    return lambda r: (np.atleast_1d(wrap_angle(bearing(r, origin) - beta)), bearing_jacobian(r, origin))
+    # gtsam's error is h(x) − z, the innovation with the opposite sign (same as BearingFactor2D's).
+    return lambda r: (np.atleast_1d(angle_residual(bearing(r, origin), beta)), bearing_jacobian(r, origin))
 
 
 class _Graph:
