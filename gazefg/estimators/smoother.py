@@ -195,9 +195,8 @@ class SmootherBelief(JointBeliefBase):
                  control_cov: np.ndarray = PAPER_CONTROL_COV, lag: int | None = None):
         means, covs = as_prior(prior_means, prior_covs)
         self.control_cov = check_control_cov(control_cov)
-        self.lag = _check_lag(lag)
         self.n_landmarks = len(means)
-        self._graph = _Graph(self.lag)
+        self._graph = _Graph(_check_lag(lag))  # the lag lives there: the graph is what it configures
         self._graph.users.add(self)
         self._pose = 0  # index k of the current pose X(k), also its timestamp (steps)
         self._queued: list[tuple[gtsam.BetweenFactorPose2, int, gtsam.Pose2]] = []
