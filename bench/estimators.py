@@ -45,13 +45,14 @@ from _common import write_json  # noqa: E402
 clock = time.process_time  # CPU seconds of this process (see the module docstring)
 
 SPEED = 0.1  # m/s
+DT = 1.0  # s, one step (the world's and the estimators')
 EDGE = 50  # steps in the "first" and "last" windows of the growth figure
-RADIUS = EDGE * 0.1 / (2 * np.pi)  # m: one lap of the circle takes exactly EDGE steps at SPEED
+RADIUS = EDGE * SPEED * DT / (2 * np.pi)  # m: one lap of the circle takes exactly EDGE steps at SPEED
 CONTROL_COV = np.diag([0.01, 0.01])  # the paper's Q
 SAMPLES = (10, 100)
 
 
-def ring_world(n: int, rig: Rig, seed: int = 0) -> Scenario:
+def ring_world(n: int, seed: int = 0) -> Scenario:
     """N landmarks alternately 0.45 m inside and outside the robot's circle (centre (0, R)), with
     priors 0.3 m off (sd) and variance 0.09 m²."""
     rng = np.random.default_rng(seed)
@@ -77,11 +78,11 @@ def circling_control(pose: np.ndarray) -> Control:
 def run(name: str, params: dict, n: int, steps: int, rig: Rig, decide_every: int = 1) -> dict[str, np.ndarray]:
     """Per-step times (ms) of one estimator on the N-landmark ring; decisions every ``decide_every``
     steps."""
-    scenario = ring_world(n, rig)
-    world = KinematicWorld(scenario, rig, CONTROL_COV)
+    scenario = ring_world(n)
+    world = KinematicWorld(scenario, rig, CONTROL_COV, dt=DT)
     world.reset(1)
     belief = make_estimator(name, *scenario.robot_frame_prior(), control_cov=CONTROL_COV, **params)
-    policies = {k: make_policy("active", rig, samples=k) for k in SAMPLES}
+    policies = {k: make_policy("active", rig, dt=DT, samples=k) for k in SAMPLES}
     for k, policy in policies.items():
         policy.reset(np.random.default_rng(k))
     times = {"step": [], **{f"decide_{k}": [] for k in SAMPLES}, "n_obs": []}
@@ -91,7 +92,7 @@ def run(name: str, params: dict, n: int, steps: int, rig: Rig, decide_every: int
         control = circling_control(world.truth().pose)
         tic = clock()
         belief.update(observations)
-        belief.predict(control, 1.0)
+        belief.predict(control, DT)
         belief.landmarks()
         times["step"].append(clock() - tic)
         for k, policy in policies.items():
