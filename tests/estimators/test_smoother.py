@@ -44,8 +44,12 @@ def _bearings(pose_world, landmarks_world, rng, sigma):
 
 
 def _batch_reference(prior_means, prior_covs, controls, observations):
-    """Observations at poses 0…K and controls between them (K), as the smoother got them: the same problem built from gtsam's stock factors, solved in batch (Levenberg–Marquardt),
-    with marginals from gtsam.Marginals: the robot-frame landmark means and covariances at the end."""
+    """The smoother's problem rebuilt from gtsam's stock factors and solved in batch.
+
+    ``observations`` are the bearings made at poses 0…K and ``controls`` the K steps between them,
+    as the smoother got them. The graph is solved with Levenberg–Marquardt and its marginals taken
+    with gtsam.Marginals. Returns the graph, the solution, and the landmark means (N, 2) and
+    covariances (N, 2, 2) in the robot frame of the last pose."""
     from gazefg.estimators.smoother import ODOMETRY_FLOOR, START_SIGMA
 
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
