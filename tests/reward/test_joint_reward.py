@@ -42,9 +42,13 @@ def test_one_landmark_equals_the_per_landmark_reward(samples):
     assert np.all(single > 0)  # the case is not trivially zero
 
 
-def _dense_reference(means, cov, targets, rig, samples, rng):
+def _dense_reference(means, cov, targets, rig, samples, rng, lift=None):
     """Per draw: the full joint information update (C⁻¹ + Λ)⁻¹ and KL of the target marginal,
-    written out directly — no Woodbury, no sharing across patterns."""
+    written out directly — no Woodbury, no sharing across patterns.
+
+    With ``lift = (Σ, J)``, where ``cov = J Σ Jᵀ`` is the robot-frame image of a belief Σ over pose
+    and world landmarks, the update is made in that joint state instead (information Jᵀ Λ J) and
+    mapped back: posterior J (Σ⁻¹ + Jᵀ Λ J)⁻¹ Jᵀ, mean shift J (Σ⁻¹ + Jᵀ Λ J)⁻¹ Jᵀ η."""
     n, n_modes = len(means), len(rig.mode_names)
     normal = rng.standard_normal((samples * n_modes, 2 * n)) @ np.linalg.cholesky(cov).T
     draws = (means.reshape(-1) + normal).reshape(samples, n_modes, n, 2).transpose(2, 0, 1, 3)
@@ -62,7 +66,11 @@ def _dense_reference(means, cov, targets, rig, samples, rng):
                     eta[2 * j:2 * j + 2] = hyp.info_vector[j, k, m]
             if not lam.any():
                 continue
-            post = np.linalg.inv(prior_info + lam)
+            if lift is None:
+                post = np.linalg.inv(prior_info + lam)
+            else:
+                sigma, jac = lift
+                post = jac @ np.linalg.inv(np.linalg.inv(sigma) + jac.T @ lam @ jac) @ jac.T
             shift = post @ eta
             for i, t in enumerate(targets):
                 sl = slice(2 * t, 2 * t + 2)
@@ -137,21 +145,25 @@ def test_not_positive_definite_is_an_estimator_error():
 
 
 def test_updating_in_robot_frame_equals_lifting_into_the_joint_state():
-    # The design choice of reward/joint.py: observations of robot-frame positions update the robot-
-    # frame joint Gaussian C = J Σ Jᵀ directly. Lifting them into the joint state instead
-    # (information Jᵀ Λ J on pose + world landmarks) and mapping back gives the same posterior.
+    """The design choice of reward/joint.py (its step 3): observations of robot-frame positions
+    update the robot-frame joint Gaussian C = J Σ Jᵀ directly. For a belief over pose + world
+    landmarks, joint_kl_samples on C gives, draw by draw, the KLs of lifting the same observations
+    into the joint state (information Jᵀ Λ J), updating there and mapping back."""
     from gazefg.estimators.joint import robot_frame_jacobian
 
     rng = np.random.default_rng(9)
-    state = np.concatenate(([0.3, -0.2, 0.5], rng.uniform(-2, 3, 6)))
+    pose = np.array([0.3, -0.2, 0.5])
+    seen_from_robot, _ = _correlated(3, seed=4)  # ahead of the robot, so the cameras see them
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    world = pose[:2] + seen_from_robot @ np.array([[c, -s], [s, c]]).T
+    state = np.concatenate((pose, world.reshape(-1)))
     a = rng.normal(size=(9, 9))
-    sigma = a @ a.T * 0.05 + np.eye(9) * 0.01
-    _, jac = robot_frame_jacobian(state)
-    h = np.array([[0.3, -0.9]])  # a bearing-like rank-one block on landmark 0, stereo on landmark 2
-    lam = np.zeros((6, 6))
-    lam[0:2, 0:2] = h.T @ h / 0.05
-    lam[4:6, 4:6] = 3 * np.linalg.inv(np.diag([0.01, 0.02]))
-    lifted = jac @ np.linalg.inv(np.linalg.inv(sigma) + jac.T @ lam @ jac) @ jac.T
-    c = jac @ sigma @ jac.T
-    direct = np.linalg.inv(np.linalg.inv(c) + lam)
-    np.testing.assert_allclose(lifted, direct, rtol=1e-8, atol=1e-12)
+    sigma = a @ a.T * 0.003 + np.eye(9) * 0.01
+    means, jac = robot_frame_jacobian(state)
+    np.testing.assert_allclose(means, seen_from_robot, atol=1e-12)
+    cov = jac @ sigma @ jac.T
+    targets = [0, 2]
+    got = joint_kl_samples(means, cov, targets, RIG, 25, np.random.default_rng(11))
+    want = _dense_reference(means, cov, targets, RIG, 25, np.random.default_rng(11), lift=(sigma, jac))
+    np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-12)
+    assert np.count_nonzero(want) > 50  # many draws see something: the comparison has teeth
