@@ -18,16 +18,31 @@ import copy as _copy
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.linalg import block_diag
 
 from ..belief import BeliefBase
-from ..models import gaussian_entropy
+from ..models import gaussian_entropy, to_robot_frame
 from ..reward.joint import joint_information_gains
 from ..rig import Rig
 
-__all__ = ["POSE_DIM", "robot_frame_jacobian", "robot_frame_joint", "JointBeliefBase"]
+__all__ = ["POSE_DIM", "initial_moments", "robot_frame_jacobian", "robot_frame_joint", "JointBeliefBase"]
 
 #: Length of the pose part of the joint state: (x, y, θ).
 POSE_DIM = 3
+
+
+def initial_moments(means: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The joint world-frame Gaussian at the start of an episode: the pose (0, 0, 0), known exactly,
+    then the landmark priors, independent of one another.
+
+    Args:
+        means: landmark prior means, shape (N, 2), m (the start robot frame is the world frame).
+        covs: their covariances, shape (N, 2, 2), m².
+    Returns:
+        the mean (3 + 2N,) and the block-diagonal covariance (3 + 2N, 3 + 2N).
+    """
+    state = np.concatenate((np.zeros(POSE_DIM), np.asarray(means, dtype=float).reshape(-1)))
+    return state, block_diag(np.zeros((POSE_DIM, POSE_DIM)), *np.asarray(covs, dtype=float))
 
 
 def robot_frame_jacobian(state: np.ndarray, landmarks: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -43,9 +58,9 @@ def robot_frame_jacobian(state: np.ndarray, landmarks: Sequence[int] | None = No
     state = np.asarray(state, dtype=float)
     n = (len(state) - POSE_DIM) // 2
     idx = np.arange(n) if landmarks is None else np.asarray(landmarks, dtype=np.intp)
+    r = to_robot_frame(state[POSE_DIM:].reshape(n, 2)[idx], state[:POSE_DIM])
     c, s = np.cos(state[2]), np.sin(state[2])
-    r_t = np.array([[c, s], [-s, c]])  # world → robot rotation R(θ)ᵀ
-    r = (state[POSE_DIM:].reshape(n, 2)[idx] - state[:2]) @ r_t.T
+    r_t = np.array([[c, s], [-s, c]])  # world → robot rotation R(θ)ᵀ, for the Jacobian
     jac = np.zeros((2 * len(idx), len(state)))
     jac[:, :2] = np.tile(-r_t, (len(idx), 1))
     jac[0::2, 2] = r[:, 1]
@@ -70,12 +85,16 @@ def robot_frame_joint(state: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, n
 
 
 class JointBeliefBase(BeliefBase):
-    """A belief held as a joint world-frame Gaussian; subclasses keep ``state`` and ``cov`` current.
+    """A belief held as a joint world-frame Gaussian. Subclasses return its mean and covariance from
+    :meth:`_joint_moments` and call :meth:`_changed` after every change of them.
 
-    Everything the loop and the policy read is derived from them here: the robot-frame landmarks
-    (cached until the next change — the loop, the navigator and the policy all ask each step), the
-    joint entropy and the joint MI.
+    Everything the loop and the policy read is derived from those moments here: the robot-frame
+    landmarks (cached until the next change — the loop, the navigator and the policy all ask each
+    step), the joint entropy and the joint MI.
     """
+
+    #: The robot-frame belief (means, joint covariance), read-only arrays; None until asked for.
+    _robot_cache: tuple[np.ndarray, np.ndarray] | None = None
 
     def _joint_moments(self) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - abstract
         """The joint world-frame mean (3 + 2N,) and covariance (3 + 2N, 3 + 2N)."""
@@ -83,11 +102,11 @@ class JointBeliefBase(BeliefBase):
 
     def _changed(self) -> None:
         """Forget the cached robot-frame belief (call after every change of the joint moments)."""
-        self._robot_cache: tuple[np.ndarray, np.ndarray] | None = None
+        self._robot_cache = None
 
     def robot_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """All landmarks in the current robot frame: means (N, 2), m, joint covariance (2N, 2N), m²."""
-        if getattr(self, "_robot_cache", None) is None:
+        if self._robot_cache is None:
             means, joint = robot_frame_joint(*self._joint_moments())
             means.setflags(write=False)  # shared by copies and callers: nobody may change it
             joint.setflags(write=False)
@@ -112,6 +131,5 @@ class JointBeliefBase(BeliefBase):
         return joint_information_gains(means, joint, list(landmarks), rig, samples, rng)
 
     def copy(self):
-        new = _copy.copy(self)
-        new._robot_cache = self._robot_cache  # immutable once computed: sharing it is safe
-        return new
+        # The shallow copy shares the robot-frame cache: immutable once computed, sharing it is safe.
+        return _copy.copy(self)

@@ -45,14 +45,13 @@ from collections.abc import Callable, Sequence
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L, X
-from scipy.linalg import block_diag
 
-from ..belief import as_prior, check_control_cov
+from ..belief import as_prior, check_control_cov, check_landmarks
 from ..errors import ConfigError, EstimatorError
-from ..models import PAPER_CONTROL_COV, bearing, bearing_jacobian, effective_control_cov, wrap_angle
+from ..models import PAPER_CONTROL_COV, angle_residual, bearing, bearing_jacobian, effective_control_cov
 from ..types import Control, Observation
 from .ekf_slam import SlamFilter
-from .joint import POSE_DIM, JointBeliefBase
+from .joint import POSE_DIM, JointBeliefBase, initial_moments
 
 __all__ = ["SmootherBelief"]
 
@@ -102,7 +101,8 @@ def _point_residual(z: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, n
 
 
 def _bearing_residual(beta: float, origin: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    return lambda r: (np.atleast_1d(wrap_angle(bearing(r, origin) - beta)), bearing_jacobian(r, origin))
+    # gtsam's error is h(x) − z, the innovation with the opposite sign (same as BearingFactor2D's).
+    return lambda r: (np.atleast_1d(angle_residual(bearing(r, origin), beta)), bearing_jacobian(r, origin))
 
 
 class _Graph:
@@ -195,9 +195,8 @@ class SmootherBelief(JointBeliefBase):
                  control_cov: np.ndarray = PAPER_CONTROL_COV, lag: int | None = None):
         means, covs = as_prior(prior_means, prior_covs)
         self.control_cov = check_control_cov(control_cov)
-        self.lag = _check_lag(lag)
         self.n_landmarks = len(means)
-        self._graph = _Graph(self.lag)
+        self._graph = _Graph(_check_lag(lag))  # the lag lives there: the graph is what it configures
         self._graph.users.add(self)
         self._pose = 0  # index k of the current pose X(k), also its timestamp (steps)
         self._queued: list[tuple[gtsam.BetweenFactorPose2, int, gtsam.Pose2]] = []
@@ -210,8 +209,7 @@ class SmootherBelief(JointBeliefBase):
             values.insert(L(j), m)
         self._graph.update(factors, values, {key: 0.0 for key in values.keys()})
         # The prior itself, exactly (the graph's start-pose prior differs by σ² = 1e-12).
-        self.summary = SlamFilter(np.concatenate((np.zeros(POSE_DIM), means.reshape(-1))),
-                                  block_diag(np.zeros((POSE_DIM, POSE_DIM)), *covs))
+        self.summary = SlamFilter(*initial_moments(means, covs))
         self._changed()
 
     def _joint_moments(self) -> tuple[np.ndarray, np.ndarray]:
@@ -239,6 +237,7 @@ class SmootherBelief(JointBeliefBase):
     def update(self, observations: Sequence[Observation]) -> None:
         if not observations:
             return
+        check_landmarks(observations, self.n_landmarks)
         factors, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         stamps: dict[int, float] = {}
         for factor, k, initial in self._queued:
@@ -265,10 +264,6 @@ class SmootherBelief(JointBeliefBase):
         pose_key = X(self._pose)
         stereo_info: dict[int, list[np.ndarray]] = defaultdict(lambda: [np.zeros((2, 2)), np.zeros(2)])
         for obs in observations:
-            if not 0 <= obs.landmark < self.n_landmarks:
-                raise EstimatorError(
-                    f"observation of landmark index {obs.landmark}, but the belief tracks {self.n_landmarks}"
-                )
             if obs.kind == "stereo":
                 w_inv = np.linalg.inv(obs.noise)
                 stereo_info[obs.landmark][0] += w_inv
