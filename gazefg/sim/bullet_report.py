@@ -16,8 +16,8 @@ matplotlib.use("Agg")  # files only
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..files import csv_text, write_atomic  # noqa: E402
-from ..report import Results  # noqa: E402
+from ..plots import save_figure  # noqa: E402
+from ..report import Results, write_table  # noqa: E402
 from .bullet import BulletFrame  # noqa: E402
 
 __all__ = ["detector_table", "write_detector_table", "image_strip", "DETECTOR_HEADERS"]
@@ -71,20 +71,14 @@ def detector_table(results: Results) -> list[dict[str, Any]]:
 
 
 def _cell(value: Any) -> str:
-    if isinstance(value, float):
-        return f"{value:.2f}"
-    return str(value)
+    """A detector table cell: floats to two decimals."""
+    return f"{value:.2f}" if isinstance(value, float) else str(value)
 
 
 def write_detector_table(results: Results, rows: list[dict[str, Any]]) -> list[Path]:
     """``tables/detector.csv`` (numbers) and ``tables/detector.md`` (the printed table)."""
-    folder = results.out / "tables"
-    folder.mkdir(exist_ok=True)
-    write_atomic(folder / "detector.csv", csv_text(rows) if rows else "")
-    lines = ["| " + " | ".join(DETECTOR_HEADERS.values()) + " |", "|" + "---|" * len(DETECTOR_HEADERS)]
-    lines += ["| " + " | ".join(_cell(r[k]) for k in DETECTOR_HEADERS) + " |" for r in rows]
-    write_atomic(folder / "detector.md", "\n".join(lines) + "\n")
-    return [folder / "detector.csv", folder / "detector.md"]
+    cells = [[_cell(r[k]) for k in DETECTOR_HEADERS] for r in rows]
+    return write_table(results.out / "tables", "detector", rows, list(DETECTOR_HEADERS.values()), cells)
 
 
 def image_strip(frames: list[tuple[int, str, BulletFrame]], camera_names: tuple[str, ...], marker_ids: tuple[int, ...],
@@ -119,6 +113,4 @@ def image_strip(frames: list[tuple[int, str, BulletFrame]], camera_names: tuple[
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)[0]
