@@ -9,7 +9,23 @@ import numpy as np
 
 from .types import Control, Observation
 
-__all__ = ["World", "Truth", "VisitTracker"]
+__all__ = ["World", "Truth", "VisitTracker", "segment_distance"]
+
+
+def segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from each point to the segment from ``a`` to ``b`` (its closest point), m.
+
+    ``points``, ``a`` and ``b`` are (..., 2) and broadcast against each other: many points against one
+    segment, or one point against the segments of a polyline (``a = path[:-1]``, ``b = path[1:]``).
+    A segment of zero length is its one point.
+    """
+    points, a = np.asarray(points, dtype=float), np.asarray(a, dtype=float)
+    ab = np.asarray(b, dtype=float) - a
+    length2 = np.einsum("...i,...i->...", ab, ab)
+    along = np.einsum("...i,...i->...", points - a, ab)  # 0 where the segment has no length
+    s = np.minimum(np.maximum(along / np.where(length2 > 0.0, length2, 1.0), 0.0), 1.0)  # np.clip, faster
+    gap = points - (a + s[..., None] * ab)
+    return np.hypot(gap[..., 0], gap[..., 1])
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,9 +85,5 @@ class VisitTracker:
         """Record the true robot position ``pose[:2]`` (world frame, m)."""
         b = np.asarray(pose[:2], dtype=float)
         a = b if self._last is None else self._last
-        ab = b - a
-        length2 = float(ab @ ab)
-        s = np.zeros(len(self._landmarks)) if length2 == 0.0 else np.clip((self._landmarks - a) @ ab / length2, 0, 1)
-        closest = a + s[:, None] * ab
-        self.visited |= np.hypot(*(self._landmarks - closest).T) <= self._radius
+        self.visited |= segment_distance(self._landmarks, a, b) <= self._radius
         self._last = b

@@ -52,7 +52,7 @@ from ..perception.markers import check_marker_ids
 from ..rig import Rig
 from ..scenario import Scenario
 from ..types import Control, Observation
-from ..world import Truth, VisitTracker
+from ..world import Truth, VisitTracker, segment_distance
 from ._pybullet import connect_direct, pybullet
 
 __all__ = ["BulletWorld", "BulletFrame", "robot_rig", "DEFAULT_BEARING_SIGMA_DEG", "FLOORS"]
@@ -382,7 +382,7 @@ class BulletWorld:
         for _ in range(self.n_distractors):
             for _attempt in range(50):
                 xy = rng.uniform(lo, hi)
-                if _distance_to_path(xy, waypoints) >= 0.6:
+                if segment_distance(xy, waypoints[:-1], waypoints[1:]).min() >= 0.6:
                     break
             else:
                 continue  # a crowded course: leave this one out
@@ -648,12 +648,3 @@ def _arc_end(length_m: float, turn_rad: float) -> np.ndarray:
     forward = length_m * np.sinc(turn_rad / np.pi)  # np.sinc(x) = sin(πx)/(πx)
     sideways = length_m * np.sin(half) * np.sinc(half / np.pi)
     return np.array([forward, sideways, turn_rad])
-
-
-def _distance_to_path(point: np.ndarray, waypoints: np.ndarray) -> float:
-    """Distance from ``point`` (2,) to the polyline through ``waypoints`` (K, 2), m."""
-    a, b = waypoints[:-1], waypoints[1:]
-    ab = b - a
-    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
-    s = np.clip(np.einsum("ij,ij->i", point - a, ab) / length2, 0.0, 1.0)
-    return float(np.min(np.hypot(*(a + s[:, None] * ab - point).T)))
