@@ -46,7 +46,7 @@ import numpy as np
 
 from ..belief import check_control_cov
 from ..errors import ConfigError
-from ..models import PAPER_CONTROL_COV, control_between, executed_control, to_robot_frame, wrap_angle
+from ..models import PAPER_CONTROL_COV, executed_control, to_robot_frame, wrap_angle
 from ..perception import Intrinsics, MarkerDetector, PanCamera, Perception, PerceptionResult, marker_pattern
 from ..perception.markers import check_marker_ids
 from ..rig import Rig
@@ -492,7 +492,7 @@ class BulletWorld:
         if self.odometry == "commanded":
             return control
         rolled = counted * (2.0 * np.pi / self.encoder_ticks) * _WHEEL_RADIUS_M  # m per wheel (left, right)
-        return control_between(np.zeros(3), _arc_end(rolled.mean(), (rolled[1] - rolled[0]) / _TRACK_M), self.dt)
+        return _arc_control(rolled.mean(), (rolled[1] - rolled[0]) / _TRACK_M, self.dt)
 
     def truth(self) -> Truth:
         return Truth(self._pose(), self.scenario.landmarks.copy(), self._visits.visited.copy())
@@ -640,11 +640,14 @@ class BulletWorld:
         }
 
 
-def _arc_end(length_m: float, turn_rad: float) -> np.ndarray:
-    """Where a differential drive ends, (x, y, θ) in its start frame (m, rad), after rolling
-    ``length_m`` (the wheels' mean) while turning by ``turn_rad`` at a constant rate: an arc of
-    radius ``length_m/turn_rad``, so x = s·sin φ/φ and y = s·(1 − cos φ)/φ (a straight line at φ = 0)."""
-    half = 0.5 * turn_rad
+def _arc_control(length_m: float, turn_rad: float, dt: float) -> Control:
+    """The motion model's (v, ω) for a differential drive's step of ``dt``: rolling ``length_m`` (the
+    wheels' mean) while turning by ``turn_rad`` at a constant rate drives an arc of radius
+    ``length_m/turn_rad``, which ends at x = s·sin φ/φ, y = s·(1 − cos φ)/φ in its start frame.
+
+    This is ``control_between(np.zeros(3), (x, y, φ), dt)`` (:func:`gazefg.models.control_between`,
+    the model's inverse), written out: the model moves only along its start heading, so v·dt is the
+    forward x and the sideways y, which it cannot reproduce, is left to Q; ω·dt is the wrapped turn.
+    """
     forward = length_m * np.sinc(turn_rad / np.pi)  # np.sinc(x) = sin(πx)/(πx)
-    sideways = length_m * np.sin(half) * np.sinc(half / np.pi)
-    return np.array([forward, sideways, turn_rad])
+    return Control(forward / dt, float(wrap_angle(turn_rad)) / dt)
