@@ -103,8 +103,9 @@ class MarkerDetector:
 
     def __init__(self, kind: str = "qr", known_ids: Iterable[int] | None = None, refine: bool = True,
                  max_tilt_deg: float | None = 45.0):
-        self.known_ids = None if known_ids is None else frozenset(int(i) for i in known_ids)
-        check_marker_ids(kind, self.known_ids or (), key="marker")
+        ids = None if known_ids is None else [int(i) for i in known_ids]
+        check_marker_ids(kind, ids or (), key="marker")  # in the caller's order: the first bad id is named
+        self.known_ids = None if ids is None else frozenset(ids)
         if max_tilt_deg is not None and not 0.0 < max_tilt_deg <= 180.0:
             raise ConfigError(f"must be in (0, 180] degrees or None, got {max_tilt_deg!r}", key="max_tilt_deg")
         self.kind = kind

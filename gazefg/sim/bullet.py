@@ -48,7 +48,6 @@ from ..belief import check_control_cov
 from ..errors import ConfigError
 from ..models import PAPER_CONTROL_COV, executed_control, to_robot_frame, wrap_angle
 from ..perception import Intrinsics, MarkerDetector, PanCamera, Perception, PerceptionResult, marker_pattern
-from ..perception.markers import check_marker_ids
 from ..rig import Rig
 from ..scenario import Scenario
 from ..types import Control, Observation
@@ -217,7 +216,7 @@ class BulletWorld:
         if (not isinstance(resolution, (list, tuple)) or len(resolution) != 2
                 or not all(isinstance(r, int) and not isinstance(r, bool) and r >= 16 for r in resolution)):
             raise ConfigError(f"must be [width, height], two integers >= 16 px, got {resolution!r}", key="resolution")
-        check_marker_ids(marker, scenario.marker_ids, key="marker")
+        detector = MarkerDetector(marker, known_ids=scenario.marker_ids)  # checks the kind and every id
         if floor not in FLOORS:
             raise ConfigError(f"unknown floor {floor!r}; allowed: {', '.join(FLOORS)}", key="floor")
         if odometry not in ODOMETRY:
@@ -255,13 +254,11 @@ class BulletWorld:
         self.visit_radius = _finite("visit_radius", visit_radius, 0.0)
 
         width, height = self.resolution
-        self.camera_offsets = rig.camera_offsets.copy()
         # TinyRenderer's principal point sits at (W/2, H/2 − 1) in OpenCV's pixel convention (notes).
-        self._intrinsics = tuple(Intrinsics.from_hfov(width, height, c.fov_rad, cx=width / 2.0, cy=height / 2.0 - 1.0)
-                                 for c in rig.cameras)
         self.perception = Perception(
-            [PanCamera(k, tuple(o)) for k, o in zip(self._intrinsics, self.camera_offsets)],
-            MarkerDetector(marker, known_ids=scenario.marker_ids),
+            [PanCamera(Intrinsics.from_hfov(width, height, c.fov_rad, cx=width / 2.0, cy=height / 2.0 - 1.0), tuple(o))
+             for c, o in zip(rig.cameras, rig.camera_offsets)],
+            detector,
             scenario.marker_ids,
             self.bearing_sigma_rad,
         )
@@ -276,6 +273,11 @@ class BulletWorld:
         self._build_scene()
         self.last_frame: BulletFrame | None = None
         self.reset(0)
+
+    @property
+    def camera_offsets(self) -> np.ndarray:
+        """Robot-frame positions of the cameras' optical centres, (3, 2), m: the rig's."""
+        return self.rig.camera_offsets
 
     # --- the scene -------------------------------------------------------------------------------
     def _build_scene(self) -> None:
@@ -586,7 +588,8 @@ class BulletWorld:
                                                        flags=pybullet.ER_NO_SEGMENTATION_MASK, **_LIGHT)
         rgb = np.ascontiguousarray(np.reshape(rgba, (height, width, 4))[:, :, :3])
         if self.floor == "plain":
-            self._paint_floor(rgb, np.reshape(depth, (height, width)), axes[2], self._intrinsics[camera])
+            self._paint_floor(rgb, np.reshape(depth, (height, width)), axes[2],
+                              self.perception.cameras[camera].intrinsics)
         return rgb
 
     def _paint_floor(self, rgb: np.ndarray, depth: np.ndarray, up: np.ndarray, k: Intrinsics) -> None:
