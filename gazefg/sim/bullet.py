@@ -262,7 +262,8 @@ class BulletWorld:
             scenario.marker_ids,
             self.bearing_sigma_rad,
         )
-        self._rows = np.arange(height, dtype=np.float32)[:, None]
+        self._rows = np.arange(height, dtype=np.float32)[:, None]  # v, px (the floor painter's)
+        self._columns = np.arange(width, dtype=np.float32)  # u, px
         self._projections = tuple(
             pybullet.computeProjectionMatrixFOV(np.degrees(2.0 * np.arctan(np.tan(0.5 * c.fov_rad) * height / width)),
                                                 width / height, _NEAR_M, _FAR_M)  # takes the vertical FOV
@@ -485,14 +486,14 @@ class BulletWorld:
             self._p.stepSimulation()
         self._t_physics_ms = 1e3 * (time.perf_counter() - tic)
         self._visits.update(self._pose())
+        if self.odometry == "commanded":
+            return control  # the encoders go unread
         ticks = self._encoder_ticks()
         counted = ticks - self._ticks
         self._ticks = ticks
         # A held wheel still creeps by a tick now and then; reporting that as motion would make the
         # estimator add a whole step of motion noise to a robot standing still.
         counted[np.abs(counted) <= 1] = 0
-        if self.odometry == "commanded":
-            return control
         rolled = counted * (2.0 * np.pi / self.encoder_ticks) * _WHEEL_RADIUS_M  # m per wheel (left, right)
         return _arc_control(rolled.mean(), (rolled[1] - rolled[0]) / _TRACK_M, self.dt)
 
@@ -599,7 +600,7 @@ class BulletWorld:
         z up); with ``up`` the world's z axis in that frame, it heads down below the row
         v*(u) = cy + (up_x·fx + up_y·(cx − u)) / up_z — the horizon (the cameras stay upright, up_z > 0).
         """
-        columns_left = k.cx - np.arange(k.width, dtype=np.float32)  # cx − u, px
+        columns_left = k.cx - self._columns  # cx − u, px
         horizon = k.cy + (up[0] * k.fx + up[1] * columns_left) / up[2]  # (W,), px
         first = int(np.clip(np.floor(horizon.min()) + 1, 0, rgb.shape[0]))
         below = (self._rows[first:] > horizon) & (depth[first:] >= 1.0)
