@@ -47,15 +47,11 @@ class StraightforwardWorld(BulletWorld):
     def __init__(self, scenario, rig, **params):
         super().__init__(scenario, rig, floor="mesh", **params)
 
-    def _render(self, camera: int) -> np.ndarray:
-        state = self._p.getLinkState(self._robot, self._pans[camera], computeForwardKinematics=True)
-        eye = np.array(state[4])
-        axes = np.array(pybullet.getMatrixFromQuaternion(state[5])).reshape(3, 3)
-        view = pybullet.computeViewMatrix(eye, eye + axes[:, 0], axes[:, 2])
+    def _camera_image(self, camera: int, view: list[float]):
         width, height = self.resolution
-        rgba = self._p.getCameraImage(width, height, view, self._projections[camera],
-                                     renderer=pybullet.ER_TINY_RENDERER)[2]
-        return np.ascontiguousarray(np.reshape(rgba, (height, width, 4))[:, :, :3])
+        _, _, rgba, depth, _ = self._p.getCameraImage(width, height, view, self._projections[camera],
+                                                       renderer=pybullet.ER_TINY_RENDERER)
+        return rgba, depth
 
 
 def time_episode(world_cls, resolution: tuple[int, int], steps: int) -> dict:

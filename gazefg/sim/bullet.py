@@ -578,20 +578,30 @@ class BulletWorld:
 
     def _render(self, camera: int) -> np.ndarray:
         """Camera ``camera``'s image (rig order) as rendered, (H, W, 3) uint8 RGB."""
+        view, up = self._view(camera)
+        rgba, depth = self._camera_image(camera, view)
+        width, height = self.resolution
+        rgb = np.ascontiguousarray(np.reshape(rgba, (height, width, 4))[:, :, :3])
+        if self.floor == "plain":
+            self._paint_floor(rgb, np.reshape(depth, (height, width)), up, self.perception.cameras[camera].intrinsics)
+        return rgb
+
+    def _view(self, camera: int) -> tuple[list[float], np.ndarray]:
+        """Camera ``camera``'s view matrix now (pybullet's, 16 floats) and the world's z axis in the
+        camera's frame (x forward, y left, z up), (3,)."""
         state = self._p.getLinkState(self._robot, self._pans[camera], computeForwardKinematics=True)
         eye, orientation = np.array(state[4]), state[5]
         axes = np.array(pybullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
-        view = pybullet.computeViewMatrix(eye, eye + axes[:, 0], axes[:, 2])  # look along x, z up
+        return pybullet.computeViewMatrix(eye, eye + axes[:, 0], axes[:, 2]), axes[2]  # look along x, z up
+
+    def _camera_image(self, camera: int, view: list[float]):
+        """The renderer's RGBA pixels and depth buffer for camera ``camera`` seen through ``view``."""
         width, height = self.resolution
         # shadow is passed every time: pybullet keeps the last value, and shadows cost ×7 (notes).
         _, _, rgba, depth, _ = self._p.getCameraImage(width, height, view, self._projections[camera], shadow=0,
                                                        renderer=pybullet.ER_TINY_RENDERER,
                                                        flags=pybullet.ER_NO_SEGMENTATION_MASK, **_LIGHT)
-        rgb = np.ascontiguousarray(np.reshape(rgba, (height, width, 4))[:, :, :3])
-        if self.floor == "plain":
-            self._paint_floor(rgb, np.reshape(depth, (height, width)), axes[2],
-                              self.perception.cameras[camera].intrinsics)
-        return rgb
+        return rgba, depth
 
     def _paint_floor(self, rgb: np.ndarray, depth: np.ndarray, up: np.ndarray, k: Intrinsics) -> None:
         """Floor colour where nothing was drawn (depth at the far plane) and the view ray heads down.
