@@ -1,7 +1,8 @@
 """``gazefg detect IMAGE...``: the markers in camera images, with their bearings — to check a camera.
 
 The bearing is the horizontal direction to the marker's centre, counter-clockwise positive (left of
-the optical axis is positive), plus the camera's pan angle when ``--pan-deg`` gives it.
+the optical axis is positive), plus the camera's pan angle when ``--pan-deg`` gives it, wrapped to
+[−180°, 180°) (:meth:`PanCamera.bearing <gazefg.perception.geometry.PanCamera.bearing>`).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..errors import ConfigError
     from .detect import MarkerDetector
-    from .geometry import Intrinsics
+    from .geometry import Intrinsics, PanCamera
 
     detector = MarkerDetector(args.marker, known_ids=_ids(args.ids))
     pan_rad = np.radians(args.pan_deg)
@@ -50,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
         if bgr is None:
             raise ConfigError("not an image OpenCV can read", file=name)
         height, width = bgr.shape[:2]
-        intrinsics = Intrinsics.from_hfov(width, height, np.radians(args.hfov_deg), cx=args.cx)
+        camera = PanCamera(Intrinsics.from_hfov(width, height, np.radians(args.hfov_deg), cx=args.cx), (0.0, 0.0))
         report = detector.detect(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
         print(f"{name}: {width}×{height}, {len(report.detections)} marker(s); {report.decode_failures} not decoded, "
               f"{len(report.unknown)} unknown, {report.rejected} rejected"
@@ -59,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {'id':>5} {'u [px]':>9} {'v [px]':>9} {'bearing [deg]':>14} {'size [px]':>10}  refined")
         for det in sorted(report.detections, key=lambda d: d.marker_id):
             u, v = det.centre
-            bearing_deg = np.degrees(pan_rad + intrinsics.direction(u))
+            bearing_deg = np.degrees(camera.bearing(u, pan_rad))
             size = np.mean(np.linalg.norm(det.corners - np.roll(det.corners, 1, axis=0), axis=1))
             print(f"  {det.marker_id:>5} {u:>9.2f} {v:>9.2f} {bearing_deg:>14.3f} {size:>10.1f}  "
                   f"{'yes' if det.refined else 'no'}")
