@@ -22,11 +22,10 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
 
-from gazefg.models import wrap_angle
+from gazefg.models import bearing, to_robot_frame, wrap_angle
 from gazefg.scenario import scenario_from_dict
 from gazefg.sim.bullet import DEFAULT_BEARING_SIGMA_DEG, BulletWorld, robot_rig
 
@@ -50,10 +49,9 @@ def measure(world: BulletWorld, range_m: float, rng: np.random.Generator) -> dic
     world.teleport(np.array([*position, heading]), pans)
     world.observe(pans)
     result = world.last_frame.result
-    c, s = np.cos(heading), np.sin(heading)
-    truth = np.array([[c, s], [-s, c]]) @ (np.zeros(2) - position)  # the landmark in the robot frame
+    truth = to_robot_frame(np.zeros(2), np.array([*position, heading]))  # the landmark in the robot frame
     offsets = world.camera_offsets
-    true_bearings = np.arctan2(truth[1] - offsets[:, 1], truth[0] - offsets[:, 0])
+    true_bearings = bearing(truth, offsets)
     seen = result.seen[0]
     bearing_err = np.degrees(wrap_angle(result.bearings[0] - true_bearings))[seen]
     stereo, information, weighted = [], np.zeros((2, 2)), np.zeros(2)

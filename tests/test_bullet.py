@@ -14,7 +14,7 @@ from gazefg import Control
 from gazefg.errors import ConfigError
 from gazefg.estimators import make_estimator
 from gazefg.loop import run_episode
-from gazefg.models import to_robot_frame, wrap_angle
+from gazefg.models import bearing, control_between, to_robot_frame, wrap_angle
 from gazefg.navigation import Navigator
 from gazefg.perception import MarkerDetector
 from gazefg.policy import make_policy
@@ -59,7 +59,7 @@ def looking_at(target: np.ndarray, range_m: float, off_normal_deg: float, normal
     by ``pan_deg``."""
     at = np.radians(normal_deg + off_normal_deg)
     position = np.asarray(target) + range_m * np.array([np.cos(at), np.sin(at)])
-    to_target = np.arctan2(*(np.asarray(target) - position)[::-1])
+    to_target = bearing(target, position)
     return np.array([*position, float(wrap_angle(to_target - np.radians(pan_deg + off_axis_deg)))])
 
 
@@ -88,7 +88,7 @@ def test_rendered_marker_is_decoded_and_measured_accurately(world640, landmark, 
     assert {o.landmark for o in observations} == {landmark}
     truth = robot_frame(world640, landmark)
     offsets = world640.camera_offsets
-    true_bearings = np.arctan2(truth[1] - offsets[:, 1], truth[0] - offsets[:, 0])
+    true_bearings = bearing(truth, offsets)
     error_deg = np.degrees(np.abs(wrap_angle(result.bearings[landmark] - true_bearings)))
     assert error_deg.max() < 0.2, error_deg
     stereo = [o for o in observations if o.kind == "stereo"]
@@ -109,7 +109,7 @@ def test_one_camera_gives_a_bearing_from_its_own_origin(world640):
     obs = observations[0]
     np.testing.assert_allclose(obs.origin, [0.0, 0.15])
     truth = robot_frame(world640, 0)
-    assert abs(np.degrees(wrap_angle(obs.value[0] - np.arctan2(truth[1] - 0.15, truth[0])))) < 0.2
+    assert abs(np.degrees(wrap_angle(obs.value[0] - bearing(truth, (0.0, 0.15))))) < 0.2
     info = world640.step_info()
     assert info["det_markers"] == 1 and info["cone_pairs"] >= 1
 
@@ -179,7 +179,7 @@ def test_pans_are_rate_limited_and_bearings_use_the_measured_angle():
         assert info["pan_moving"] == 1 and info["pan_lag_deg"] == pytest.approx(20.0, abs=0.5)
         assert frame.result.seen[0, 1]
         truth = to_robot_frame(scenario.landmarks[0], world.truth().pose)
-        assert abs(np.degrees(wrap_angle(frame.result.bearings[0, 1] - np.arctan2(truth[1], truth[0])))) < 0.2
+        assert abs(np.degrees(wrap_angle(frame.result.bearings[0, 1] - bearing(truth)))) < 0.2
         world.apply(Control(0.0, 0.0), rig.gaze("d"))
         world.observe(rig.gaze("d"))
         assert world.step_info()["pan_moving"] == 0
@@ -228,13 +228,6 @@ def test_render_is_what_observe_sees_without_the_detection():
         world.close()
 
 
-def true_motion(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
-    """The motion model's view of a true step between two world poses: the displacement along the
-    start heading (the model moves only along it) and the heading change."""
-    turn = float(wrap_angle(after[2] - before[2]))
-    return float((after[:2] - before[:2]) @ [np.cos(before[2]), np.sin(before[2])]), turn
-
-
 def test_wheel_odometry_matches_the_true_motion_and_the_noise_is_Q():
     world = BulletWorld(TWO, robot_rig(), control_cov=Q, resolution=[64, 48], distractors=0)
     try:
@@ -246,7 +239,8 @@ def test_wheel_odometry_matches_the_true_motion_and_the_noise_is_Q():
                 u = Control(float(rng.uniform(0.2, 0.3)), float(rng.uniform(-0.4, 0.4)))
                 before = world.truth().pose
                 odometry = world.apply(u, np.zeros(3))
-                rows.append((*u, *odometry, *true_motion(before, world.truth().pose)))
+                # the motion model's view of the true step: along the start heading, and the turn
+                rows.append((*u, *odometry, *control_between(before, world.truth().pose, world.dt)))
         v, w, v_odo, w_odo, ds, dth = np.array(rows).T
         # odometry measures what was driven, as the motion model's (v, ω) (models.control_between):
         # within 1 mm and 0.1° per step (measured: 0.2 mm, 0.01°; the arc's length instead of its
@@ -273,7 +267,7 @@ def test_without_noise_the_robot_drives_the_commanded_control():
         for u in (Control(0.1, 0.0), Control(0.1, 0.5), Control(0.2, -0.3)):
             before = world.truth().pose
             odometry = world.apply(u, np.zeros(3))
-            ds, dth = true_motion(before, world.truth().pose)
+            ds, dth = control_between(before, world.truth().pose, world.dt)
             assert ds == pytest.approx(u.v, abs=0.01) and dth == pytest.approx(u.omega, abs=np.radians(1.5))
             assert odometry.v == pytest.approx(u.v, abs=0.01) and odometry.omega == pytest.approx(u.omega, abs=0.02)
     finally:
@@ -286,7 +280,8 @@ def test_commanded_odometry_hands_back_the_command():
         u = Control(0.2, 0.3)
         before = world.truth().pose
         assert world.apply(u, np.zeros(3)) == u
-        assert true_motion(before, world.truth().pose) != pytest.approx((0.2, 0.3), abs=1e-3)  # noise was driven
+        driven = control_between(before, world.truth().pose, world.dt)
+        assert driven != pytest.approx((0.2, 0.3), abs=1e-3)  # noise was driven
     finally:
         world.close()
 
@@ -347,10 +342,12 @@ def test_plain_floor_paints_what_the_rendered_floor_shows():
     images = {}
     for floor in ("plain", "mesh"):
         world = BulletWorld(TWO, robot_rig(), resolution=[320, 240], floor=floor, distractors=0)
-        world.teleport(np.array([0.3, -0.4, 0.3]), np.zeros(3))
-        world.observe(np.zeros(3))
-        images[floor] = world.last_frame.images[1].astype(int)
-        world.close()
+        try:
+            world.teleport(np.array([0.3, -0.4, 0.3]), np.zeros(3))
+            world.observe(np.zeros(3))
+            images[floor] = world.last_frame.images[1].astype(int)
+        finally:
+            world.close()
     near = slice(240 // 2 + 30, None)  # below the horizon, nearer than where the finite mesh ends
     same = np.abs(images["plain"][near] - images["mesh"][near]).max(axis=2) <= 3
     assert same.mean() > 0.99
@@ -403,7 +400,7 @@ def test_the_cameras_are_where_the_rig_puts_them_with_its_angle_of_view():
         result = world.last_frame.result
         assert result.seen[0].all()
         truth = robot_frame(world, 0)
-        true_bearings = np.arctan2(truth[1] - world.camera_offsets[:, 1], truth[0] - world.camera_offsets[:, 0])
+        true_bearings = bearing(truth, world.camera_offsets)
         assert np.degrees(np.abs(wrap_angle(result.bearings[0] - true_bearings))).max() < 0.1
         stereo = [o for o in observations if o.kind == "stereo"]
         assert len(stereo) == 3 and all(np.linalg.norm(o.value - truth) < 0.02 for o in stereo)

@@ -6,6 +6,7 @@ import pytest
 
 from gazefg.errors import ConfigError
 from gazefg.estimators import make_estimator
+from gazefg.models import bearing
 from gazefg.perception import Intrinsics, MarkerDetector, PanCamera, Perception, marker_pattern, triangulate
 from gazefg.perception.detect import quad_centre
 
@@ -113,7 +114,7 @@ def test_pixel_directions():
 def test_triangulation_meets_the_rays_and_propagates_the_noise():
     origins = np.array([[0.0, 0.15], [0.0, -0.15]])
     point = np.array([2.0, 0.4])
-    bearings = np.arctan2(point[1] - origins[:, 1], point[0] - origins[:, 0])
+    bearings = bearing(point, origins)
     sigma = np.radians(0.05)
     found, cov = triangulate(origins, bearings, sigma)
     np.testing.assert_allclose(found, point, atol=1e-12)
@@ -150,8 +151,7 @@ def test_the_stereo_pairs_of_a_sighting_fuse_to_what_its_bearings_say(k):
     for _ in range(2000):
         truth = rng.uniform([1.0, -0.8], [3.0, 0.8])
         bearings = np.full((1, 3), np.nan)
-        true_bearings = np.arctan2(truth[1] - offsets[:k, 1], truth[0] - offsets[:k, 0])
-        bearings[0, :k] = true_bearings + sigma * rng.standard_normal(k)
+        bearings[0, :k] = bearing(truth, offsets[:k]) + sigma * rng.standard_normal(k)
         observations, rejected = perception.observations(bearings)
         assert rejected == 0 and [o.kind for o in observations] == ["stereo"] * (k * (k - 1) // 2)
         belief = make_estimator("ekf", (truth + 1.0)[None], 1e4 * np.eye(2)[None], control_cov=np.zeros((2, 2)))
