@@ -46,13 +46,12 @@ import numpy as np
 
 from ..belief import check_control_cov
 from ..errors import ConfigError
-from ..models import PAPER_CONTROL_COV, control_between, executed_control, to_robot_frame, wrap_angle
+from ..models import PAPER_CONTROL_COV, executed_control, to_robot_frame, wrap_angle
 from ..perception import Intrinsics, MarkerDetector, PanCamera, Perception, PerceptionResult, marker_pattern
-from ..perception.markers import check_marker_ids
 from ..rig import Rig
 from ..scenario import Scenario
 from ..types import Control, Observation
-from ..world import Truth, VisitTracker
+from ..world import Truth, VisitTracker, segment_distance
 from ._pybullet import connect_direct, pybullet
 
 __all__ = ["BulletWorld", "BulletFrame", "robot_rig", "DEFAULT_BEARING_SIGMA_DEG", "FLOORS"]
@@ -217,7 +216,7 @@ class BulletWorld:
         if (not isinstance(resolution, (list, tuple)) or len(resolution) != 2
                 or not all(isinstance(r, int) and not isinstance(r, bool) and r >= 16 for r in resolution)):
             raise ConfigError(f"must be [width, height], two integers >= 16 px, got {resolution!r}", key="resolution")
-        check_marker_ids(marker, scenario.marker_ids, key="marker")
+        detector = MarkerDetector(marker, known_ids=scenario.marker_ids)  # checks the kind and every id
         if floor not in FLOORS:
             raise ConfigError(f"unknown floor {floor!r}; allowed: {', '.join(FLOORS)}", key="floor")
         if odometry not in ODOMETRY:
@@ -255,17 +254,16 @@ class BulletWorld:
         self.visit_radius = _finite("visit_radius", visit_radius, 0.0)
 
         width, height = self.resolution
-        self.camera_offsets = rig.camera_offsets.copy()
         # TinyRenderer's principal point sits at (W/2, H/2 − 1) in OpenCV's pixel convention (notes).
-        self._intrinsics = tuple(Intrinsics.from_hfov(width, height, c.fov_rad, cx=width / 2.0, cy=height / 2.0 - 1.0)
-                                 for c in rig.cameras)
         self.perception = Perception(
-            [PanCamera(k, tuple(o)) for k, o in zip(self._intrinsics, self.camera_offsets)],
-            MarkerDetector(marker, known_ids=scenario.marker_ids),
+            [PanCamera(Intrinsics.from_hfov(width, height, c.fov_rad, cx=width / 2.0, cy=height / 2.0 - 1.0), tuple(o))
+             for c, o in zip(rig.cameras, rig.camera_offsets)],
+            detector,
             scenario.marker_ids,
             self.bearing_sigma_rad,
         )
-        self._rows = np.arange(height, dtype=np.float32)[:, None]
+        self._rows = np.arange(height, dtype=np.float32)[:, None]  # v, px (the floor painter's)
+        self._columns = np.arange(width, dtype=np.float32)  # u, px
         self._projections = tuple(
             pybullet.computeProjectionMatrixFOV(np.degrees(2.0 * np.arctan(np.tan(0.5 * c.fov_rad) * height / width)),
                                                 width / height, _NEAR_M, _FAR_M)  # takes the vertical FOV
@@ -276,6 +274,11 @@ class BulletWorld:
         self._build_scene()
         self.last_frame: BulletFrame | None = None
         self.reset(0)
+
+    @property
+    def camera_offsets(self) -> np.ndarray:
+        """Robot-frame positions of the cameras' optical centres, (3, 2), m: the rig's."""
+        return self.rig.camera_offsets
 
     # --- the scene -------------------------------------------------------------------------------
     def _build_scene(self) -> None:
@@ -382,7 +385,7 @@ class BulletWorld:
         for _ in range(self.n_distractors):
             for _attempt in range(50):
                 xy = rng.uniform(lo, hi)
-                if _distance_to_path(xy, waypoints) >= 0.6:
+                if segment_distance(xy, waypoints[:-1], waypoints[1:]).min() >= 0.6:
                     break
             else:
                 continue  # a crowded course: leave this one out
@@ -483,16 +486,16 @@ class BulletWorld:
             self._p.stepSimulation()
         self._t_physics_ms = 1e3 * (time.perf_counter() - tic)
         self._visits.update(self._pose())
+        if self.odometry == "commanded":
+            return control  # the encoders go unread
         ticks = self._encoder_ticks()
         counted = ticks - self._ticks
         self._ticks = ticks
         # A held wheel still creeps by a tick now and then; reporting that as motion would make the
         # estimator add a whole step of motion noise to a robot standing still.
         counted[np.abs(counted) <= 1] = 0
-        if self.odometry == "commanded":
-            return control
         rolled = counted * (2.0 * np.pi / self.encoder_ticks) * _WHEEL_RADIUS_M  # m per wheel (left, right)
-        return control_between(np.zeros(3), _arc_end(rolled.mean(), (rolled[1] - rolled[0]) / _TRACK_M), self.dt)
+        return _arc_control(rolled.mean(), (rolled[1] - rolled[0]) / _TRACK_M, self.dt)
 
     def truth(self) -> Truth:
         return Truth(self._pose(), self.scenario.landmarks.copy(), self._visits.visited.copy())
@@ -575,19 +578,30 @@ class BulletWorld:
 
     def _render(self, camera: int) -> np.ndarray:
         """Camera ``camera``'s image (rig order) as rendered, (H, W, 3) uint8 RGB."""
+        view, up = self._view(camera)
+        rgba, depth = self._camera_image(camera, view)
+        width, height = self.resolution
+        rgb = np.ascontiguousarray(np.reshape(rgba, (height, width, 4))[:, :, :3])
+        if self.floor == "plain":
+            self._paint_floor(rgb, np.reshape(depth, (height, width)), up, self.perception.cameras[camera].intrinsics)
+        return rgb
+
+    def _view(self, camera: int) -> tuple[list[float], np.ndarray]:
+        """Camera ``camera``'s view matrix now (pybullet's, 16 floats) and the world's z axis in the
+        camera's frame (x forward, y left, z up), (3,)."""
         state = self._p.getLinkState(self._robot, self._pans[camera], computeForwardKinematics=True)
         eye, orientation = np.array(state[4]), state[5]
         axes = np.array(pybullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
-        view = pybullet.computeViewMatrix(eye, eye + axes[:, 0], axes[:, 2])  # look along x, z up
+        return pybullet.computeViewMatrix(eye, eye + axes[:, 0], axes[:, 2]), axes[2]  # look along x, z up
+
+    def _camera_image(self, camera: int, view: list[float]):
+        """The renderer's RGBA pixels and depth buffer for camera ``camera`` seen through ``view``."""
         width, height = self.resolution
         # shadow is passed every time: pybullet keeps the last value, and shadows cost ×7 (notes).
         _, _, rgba, depth, _ = self._p.getCameraImage(width, height, view, self._projections[camera], shadow=0,
                                                        renderer=pybullet.ER_TINY_RENDERER,
                                                        flags=pybullet.ER_NO_SEGMENTATION_MASK, **_LIGHT)
-        rgb = np.ascontiguousarray(np.reshape(rgba, (height, width, 4))[:, :, :3])
-        if self.floor == "plain":
-            self._paint_floor(rgb, np.reshape(depth, (height, width)), axes[2], self._intrinsics[camera])
-        return rgb
+        return rgba, depth
 
     def _paint_floor(self, rgb: np.ndarray, depth: np.ndarray, up: np.ndarray, k: Intrinsics) -> None:
         """Floor colour where nothing was drawn (depth at the far plane) and the view ray heads down.
@@ -596,7 +610,7 @@ class BulletWorld:
         z up); with ``up`` the world's z axis in that frame, it heads down below the row
         v*(u) = cy + (up_x·fx + up_y·(cx − u)) / up_z — the horizon (the cameras stay upright, up_z > 0).
         """
-        columns_left = k.cx - np.arange(k.width, dtype=np.float32)  # cx − u, px
+        columns_left = k.cx - self._columns  # cx − u, px
         horizon = k.cy + (up[0] * k.fx + up[1] * columns_left) / up[2]  # (W,), px
         first = int(np.clip(np.floor(horizon.min()) + 1, 0, rgb.shape[0]))
         below = (self._rows[first:] > horizon) & (depth[first:] >= 1.0)
@@ -640,20 +654,14 @@ class BulletWorld:
         }
 
 
-def _arc_end(length_m: float, turn_rad: float) -> np.ndarray:
-    """Where a differential drive ends, (x, y, θ) in its start frame (m, rad), after rolling
-    ``length_m`` (the wheels' mean) while turning by ``turn_rad`` at a constant rate: an arc of
-    radius ``length_m/turn_rad``, so x = s·sin φ/φ and y = s·(1 − cos φ)/φ (a straight line at φ = 0)."""
-    half = 0.5 * turn_rad
+def _arc_control(length_m: float, turn_rad: float, dt: float) -> Control:
+    """The motion model's (v, ω) for a differential drive's step of ``dt``: rolling ``length_m`` (the
+    wheels' mean) while turning by ``turn_rad`` at a constant rate drives an arc of radius
+    ``length_m/turn_rad``, which ends at x = s·sin φ/φ, y = s·(1 − cos φ)/φ in its start frame.
+
+    This is ``control_between(np.zeros(3), (x, y, φ), dt)`` (:func:`gazefg.models.control_between`,
+    the model's inverse), written out: the model moves only along its start heading, so v·dt is the
+    forward x and the sideways y, which it cannot reproduce, is left to Q; ω·dt is the wrapped turn.
+    """
     forward = length_m * np.sinc(turn_rad / np.pi)  # np.sinc(x) = sin(πx)/(πx)
-    sideways = length_m * np.sin(half) * np.sinc(half / np.pi)
-    return np.array([forward, sideways, turn_rad])
-
-
-def _distance_to_path(point: np.ndarray, waypoints: np.ndarray) -> float:
-    """Distance from ``point`` (2,) to the polyline through ``waypoints`` (K, 2), m."""
-    a, b = waypoints[:-1], waypoints[1:]
-    ab = b - a
-    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
-    s = np.clip(np.einsum("ij,ij->i", point - a, ab) / length2, 0.0, 1.0)
-    return float(np.min(np.hypot(*(a + s[:, None] * ab - point).T)))
+    return Control(forward / dt, float(wrap_angle(turn_rad)) / dt)
