@@ -127,6 +127,17 @@ class StudySection:
     initial_mode: str = "a"
 
 
+#: where the config sets what the caller passes a part (the registries' ``context`` names; see
+#: ``StudyConfig.make_belief``, ``make_policy`` and ``make_world``)
+CONTEXT_SOURCES = {
+    "control_cov": "[motion] control_var",
+    "dt": "[study] dt",
+    "rig": "[rig]",
+    "scenario": "[study] scenarios",
+    "prior_means": "the scenario files' prior_mean",
+    "prior_covs": "the scenario files' prior_var or prior_cov",
+}
+
 _SECTIONS = {"study": StudySection, "rig": RigConfig, "motion": MotionConfig, "navigation": NavigationConfig}
 _PART_TABLES = ("estimators", "policies", "worlds")
 
@@ -313,7 +324,7 @@ def _part_params(registry: Registry, table: Any, file: str | None, prefix: str) 
         if not isinstance(params, dict):
             raise ConfigError("must be a table of parameters", file=file, key=at)
         try:
-            registry.check_params(name, params)
+            registry.check_params(name, params, CONTEXT_SOURCES)
         except ConfigError as exc:
             raise exc.within(file, at) from None
         hints = typing.get_type_hints(cls.__init__)

@@ -59,17 +59,27 @@ class Registry:
             params.pop(key, None)
         return params
 
-    def check_params(self, name: str, params: dict[str, Any]) -> None:
-        """Raise a :class:`ConfigError` naming the first key ``name`` does not take."""
+    def check_params(self, name: str, params: dict[str, Any], sources: dict[str, str] | None = None) -> None:
+        """Raise a :class:`ConfigError` naming the first key ``name`` does not take.
+
+        A key that is one of the caller's ``context`` names is not a config key of the part: the
+        message says where it is set instead (``sources``: context name → where, e.g.
+        ``"[motion] control_var"``). Suggestions ("did you mean") come from the config keys only.
+        """
         allowed = self.params(name)
-        everything = inspect.signature(self.cls(name)).parameters
+        keys = f"its config keys are {', '.join(allowed) or 'none'}"
         for key in params:
-            if key not in allowed:
+            if key in allowed:
+                continue
+            if key in self.context:
+                where = (sources or {}).get(key)
                 raise ConfigError(
-                    f"{self.kind} {name!r} has no parameter {key!r}{did_you_mean(key, everything)}; "
-                    f"its config keys are {', '.join(allowed) or 'none'}",
+                    f"{self.kind} {name!r} takes {key!r} from "
+                    f"{where if where else 'the caller'}, not from its own table; {keys}",
                     key=key,
                 )
+            raise ConfigError(f"{self.kind} {name!r} has no parameter {key!r}{did_you_mean(key, allowed)}; {keys}",
+                              key=key)
 
     def make(self, name: str, *args: Any, **kwargs: Any) -> Any:
         """Build ``name`` from positional ``args``, the caller's context keywords (passed where the

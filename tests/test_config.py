@@ -104,3 +104,33 @@ def test_cli_reports_one_line_and_exits_non_zero(tmp_path):
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1 and "config file not found" in missing.stderr
     unknown = run_cli("run", str(PAPER), "--scenario", "prior-of", "--out", str(tmp_path / "o"))
     assert unknown.returncode == 2 and "did you mean 'prior-off'" in unknown.stderr
+
+
+@pytest.mark.parametrize("text,where", [
+    ("[estimators.ekf]\ncontrol_cov = 0.1\n", r"estimators\.ekf\.control_cov: estimator 'ekf' takes 'control_cov' "
+                                              r"from \[motion\] control_var, not from its own table"),
+    ("[policies.active]\ndt = 2.0\n", r"policies\.active\.dt: policy 'active' takes 'dt' from \[study\] dt"),
+    ("[worlds.kinematic]\nrig = 1\n", r"worlds\.kinematic\.rig: world 'kinematic' takes 'rig' from \[rig\]"),
+])
+def test_a_key_set_elsewhere_says_where(tmp_path, text, where):
+    with pytest.raises(ConfigError, match=where) as caught:
+        load_config(write(tmp_path, text))
+    assert "did you mean" not in str(caught.value)
+
+
+def test_suggestions_come_only_from_the_config_keys(tmp_path):
+    # 'control_co' is close to the EKF's constructor argument control_cov, which is no config key
+    with pytest.raises(ConfigError, match=r"has no parameter 'control_co'; its config keys are none$"):
+        load_config(write(tmp_path, "[estimators.ekf]\ncontrol_co = 0.1\n"))
+    with pytest.raises(ConfigError, match=r"has no parameter 'sampels' \(did you mean 'samples'\?\)"):
+        load_config(write(tmp_path, "[policies.active]\nsampels = 3\n"))
+
+
+def test_every_context_name_has_a_source():
+    from gazefg.config import CONTEXT_SOURCES
+    from gazefg.estimators import ESTIMATORS
+    from gazefg.policy import POLICIES
+    from gazefg.sim import WORLDS
+
+    for registry in (ESTIMATORS, POLICIES, WORLDS):
+        assert set(registry.context) <= set(CONTEXT_SOURCES), registry.kind
