@@ -50,6 +50,13 @@ def _nonempty(v) -> str | None:
     return None if len(v) > 0 else "must not be empty"
 
 
+def _names(v) -> str | None:
+    if not v:
+        return "must not be empty"
+    twice = [n for i, n in enumerate(v) if n in v[:i]]
+    return f"must name each part once ({twice[0]!r} is repeated)" if twice else None
+
+
 def _offsets(v) -> str | None:
     if not v:
         return "needs one [x, y] entry per camera"
@@ -121,8 +128,8 @@ class StudySection:
     runs: int = field(default=10, metadata=_check(_at_least_one))
     steps: int = field(default=150, metadata=_check(_at_least_one))
     dt: float = field(default=1.0, metadata=_check(_positive))
-    policies: list[str] = field(default_factory=lambda: ["active", "fixed"], metadata=_check(_nonempty))
-    estimators: list[str] = field(default_factory=lambda: ["ekf"], metadata=_check(_nonempty))
+    policies: list[str] = field(default_factory=lambda: ["active", "fixed"], metadata=_check(_names))
+    estimators: list[str] = field(default_factory=lambda: ["ekf"], metadata=_check(_names))
     world: str = "kinematic"
     initial_mode: str = "a"
 

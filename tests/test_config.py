@@ -134,3 +134,10 @@ def test_every_context_name_has_a_source():
 
     for registry in (ESTIMATORS, POLICIES, WORLDS):
         assert set(registry.context) <= set(CONTEXT_SOURCES), registry.kind
+
+
+@pytest.mark.parametrize("line,key", [('policies = ["active", "fixed", "active"]', "policies"),
+                                      ('estimators = ["ekf", "ekf"]', "estimators")])
+def test_a_part_named_twice_is_an_error(tmp_path, line, key):
+    with pytest.raises(ConfigError, match=rf"c\.toml: study\.{key}: must name each part once \('\w+' is repeated\)"):
+        load_config(_with_study(tmp_path, line))
