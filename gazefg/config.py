@@ -227,6 +227,8 @@ class StudyConfig:
 # --- the typed loader -------------------------------------------------------------------------
 def _type_name(hint) -> str:
     origin = typing.get_origin(hint)
+    if hint is Ellipsis:
+        return "..."
     if origin is None:
         return "nothing" if hint is type(None) else getattr(hint, "__name__", str(hint))
     if origin is typing.Union or origin is types.UnionType:
@@ -270,21 +272,25 @@ def _coerce(value: Any, hint: Any, key: str, file: str | None) -> Any:
         if isinstance(value, str):
             return value
         raise bad
-    if origin in (list, tuple):
+    if origin is list:
         if not isinstance(value, list):
             raise bad
         item = args[0] if args else Any
         return [_coerce(v, item, f"{key}[{i}]", file) for i, v in enumerate(value)]
+    if origin is tuple:  # a TOML array; tuple[X, ...] any length, tuple[X, Y] item by item
+        if not isinstance(value, list):
+            raise bad
+        if len(args) == 2 and args[1] is Ellipsis:
+            items = [args[0]] * len(value)
+        else:
+            if len(value) != len(args):
+                raise ConfigError(f"must have {len(args)} entries ({_type_name(hint)}), got {value!r}", file=file, key=key)
+            items = list(args)
+        return [_coerce(v, item, f"{key}[{i}]", file) for i, (v, item) in enumerate(zip(value, items))]
     if origin is dict:
         if not isinstance(value, dict):
             raise bad
         return {k: _coerce(v, args[1], f"{key}.{k}", file) for k, v in value.items()}
-    if hint is np.ndarray:
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise bad from None
-        return arr
     raise bad
 
 

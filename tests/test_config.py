@@ -141,3 +141,30 @@ def test_every_context_name_has_a_source():
 def test_a_part_named_twice_is_an_error(tmp_path, line, key):
     with pytest.raises(ConfigError, match=rf"c\.toml: study\.{key}: must name each part once \('\w+' is repeated\)"):
         load_config(_with_study(tmp_path, line))
+
+
+def test_tuple_parameters_are_checked_item_by_item():
+    from gazefg.config import _coerce
+
+    assert _coerce([1, "a"], tuple[int, str], "k", "f.toml") == [1, "a"]
+    with pytest.raises(ConfigError, match=r"f\.toml: k\[0\]: must be int, got 'a'"):
+        _coerce(["a", 1], tuple[int, str], "k", "f.toml")
+    with pytest.raises(ConfigError, match=r"k: must have 2 entries \(tuple\[int, str\]\), got \[1\]"):
+        _coerce([1], tuple[int, str], "k", "f.toml")
+    assert _coerce([1, 2, 3], tuple[float, ...], "k", None) == [1.0, 2.0, 3.0]
+    with pytest.raises(ConfigError, match=r"k\[2\]: must be float"):
+        _coerce([1, 2, "x"], tuple[float, ...], "k", None)
+
+
+def test_a_fixed_tuple_in_a_part_table_needs_its_length(tmp_path):
+    # the bullet world's resolution is tuple[int, int]
+    text = ('[rig]\noffsets_m = [[0.0, 0.15], [0.0, 0.0], [0.0, -0.15]]\n'
+            '[worlds.bullet]\nresolution = [160, 120, 3]\n')
+    with pytest.raises(ConfigError, match=r"worlds\.bullet\.resolution: must have 2 entries \(tuple\[int, int\]\)"):
+        load_config(_bullet(tmp_path, text))
+
+
+def _bullet(tmp_path: Path, text: str) -> Path:
+    cfg = write(tmp_path, text)
+    cfg.write_text(cfg.read_text().replace("[study]\n", '[study]\nworld = "bullet"\n', 1))
+    return cfg
