@@ -3,7 +3,8 @@
 Every section is a frozen dataclass whose defaults are the paper's values (SPEC.md). A wrong key, a
 wrong type or a bad value raises :class:`~gazefg.errors.ConfigError` naming the file, the dotted key
 and what is allowed. Part parameters (``[estimators.NAME]``, ``[policies.NAME]``, ``[worlds.NAME]``)
-are the constructor keywords of the part, checked against its signature and by building it once.
+are the constructor keywords of the part, checked against its signature and by building it once —
+every part the study uses and every part that has a table, used or not.
 """
 
 from __future__ import annotations
@@ -194,11 +195,11 @@ class StudyConfig:
 
         return self._built("policies", name, lambda: make_policy(name, rig, self.study.dt, **self.policies.get(name, {})))
 
-    def make_world(self, scenario: Scenario, rig: Rig):
-        """The configured world for ``scenario``."""
+    def make_world(self, scenario: Scenario, rig: Rig, name: str | None = None):
+        """The configured world (or the world ``name``, with its ``[worlds.NAME]`` table) for ``scenario``."""
         from .sim import WORLDS
 
-        name = self.study.world
+        name = name or self.study.world
         return self._built("worlds", name, lambda: WORLDS.make(
             name, scenario, rig=rig, control_cov=self.motion.control_cov, dt=self.study.dt, **self.worlds.get(name, {})))
 
@@ -388,14 +389,19 @@ def config_from_dict(data: dict[str, Any], path: str | None = None) -> StudyConf
 
 
 def _dry_build(config: StudyConfig) -> None:
-    """Build every part once so a bad parameter value fails now, naming its key, not mid-study."""
+    """Build every part once so a bad parameter value fails now, naming its key, not mid-study: the
+    parts the study uses and every part that has a table in the config, used or not."""
     rig = config.build_rig()
-    for name in config.study.policies:
+    policies = dict.fromkeys([*config.study.policies, *config.policies])
+    estimators = dict.fromkeys([*config.study.estimators, *config.estimators])
+    worlds = dict.fromkeys([config.study.world, *config.worlds])
+    for name in policies:
         config.make_policy(name, rig)
     for scenario in config.scenarios:
-        for name in config.study.estimators:
+        for name in estimators:
             config.make_belief(scenario, name)
-        config.make_world(scenario, rig).close()
+        for name in worlds:
+            config.make_world(scenario, rig, name).close()
         config.make_navigator(scenario)
     try:
         rig.mode_index(config.study.initial_mode)

@@ -168,3 +168,17 @@ def _bullet(tmp_path: Path, text: str) -> Path:
     cfg = write(tmp_path, text)
     cfg.write_text(cfg.read_text().replace("[study]\n", '[study]\nworld = "bullet"\n', 1))
     return cfg
+
+
+@pytest.mark.parametrize("text,pattern", [
+    ("[estimators.smoother]\nlag = 0\n", r"c\.toml: estimators\.smoother\.lag: must be an integer >= 1"),
+    ('[policies.random]\n[policies.fixed]\nmode = "z"\n', r"c\.toml: policies\.fixed: unknown mode 'z'"),
+    ("[rig]\noffsets_m = [[0.0, 0.15], [0.0, 0.0], [0.0, -0.15]]\n[worlds.bullet]\nresolution = [8, 8]\n",
+     r"c\.toml: worlds\.bullet\.resolution: must be \[width, height\], two integers >= 16 px"),
+])
+def test_a_configured_part_the_study_does_not_use_is_still_checked(tmp_path, text, pattern):
+    # the study uses ekf, active and the kinematic world only
+    cfg = _with_study(tmp_path, 'policies = ["active"]')
+    cfg.write_text(cfg.read_text() + text)
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(cfg)
