@@ -409,10 +409,20 @@ def _dry_build(config: StudyConfig) -> None:
         raise exc.within(config.path, "study.initial_mode") from None
 
 
-def single_run(config: StudyConfig, scenario: str, policy: str | None = None, estimator: str | None = None,
-               steps: int | None = None) -> StudyConfig:
-    """``config`` narrowed to one scenario, policy and estimator (any registered name), for one episode."""
-    chosen = config.scenario(scenario)
+def single_run(config: StudyConfig, scenario: str | None = None, policy: str | None = None,
+               estimator: str | None = None, steps: int | None = None) -> StudyConfig:
+    """``config`` narrowed to one scenario, policy and estimator (any registered name; ``None``: the
+    config's first), for one episode. A bad choice is an error naming its option (``--policy``, …)."""
+    from .estimators import ESTIMATORS
+    from .policy import POLICIES
+
+    chosen = config.scenarios[0] if scenario is None else config.scenario(scenario)
+    for option, name, registry in (("--policy", policy, POLICIES), ("--estimator", estimator, ESTIMATORS)):
+        if name is not None:
+            try:
+                registry.cls(name)
+            except ConfigError as exc:
+                raise ConfigError(f"{option}: {exc.message}") from None
     study = dataclasses.replace(
         config.study,
         policies=[policy or config.study.policies[0]],

@@ -182,3 +182,20 @@ def test_a_configured_part_the_study_does_not_use_is_still_checked(tmp_path, tex
     cfg.write_text(cfg.read_text() + text)
     with pytest.raises(ConfigError, match=pattern):
         load_config(cfg)
+
+
+def test_single_run_errors_name_the_option(paper_config):
+    from gazefg.config import single_run
+
+    with pytest.raises(ConfigError, match=r"^--policy: unknown policy 'nope'; registered: active, fixed, random$"):
+        single_run(paper_config, policy="nope")
+    with pytest.raises(ConfigError, match=r"^--estimator: unknown estimator 'ekff' \(did you mean 'ekf'\?\)"):
+        single_run(paper_config, estimator="ekff")
+    narrowed = single_run(paper_config, policy="random", steps=5)  # no scenario: the config's first
+    assert [s.name for s in narrowed.scenarios] == ["prior-off"] and narrowed.study.policies == ["random"]
+
+
+def test_cli_run_names_a_bad_seed(tmp_path):
+    result = run_cli("run", str(PAPER), "--seed", "-1", "--out", str(tmp_path / "o"))
+    assert result.returncode == 2 and result.stderr == "gazefg: error: --seed must be >= 0, got -1\n"
+    assert not (tmp_path / "o").exists()

@@ -27,13 +27,13 @@ def run(args: argparse.Namespace) -> int:
     from ..study import META_FILE, RunSpec, run_study
     from .plot import report
 
+    if args.seed < 0:
+        raise StudyError(f"--seed must be >= 0, got {args.seed}")
     if (Path(args.out) / META_FILE).exists() and not args.overwrite:
         raise StudyError(f"{args.out} already holds results; pass --overwrite to replace them")
-    config = load_config(args.config)
-    scenario = args.scenario or config.scenarios[0].name
-    config.scenario(scenario)  # an unknown name is an error naming the config
-    config = single_run(config, scenario=scenario, policy=args.policy, estimator=args.estimator, steps=args.steps)
-    spec = RunSpec(scenario, config.study.policies[0], config.study.estimators[0], 0, args.seed)
+    config = single_run(load_config(args.config), scenario=args.scenario, policy=args.policy,
+                        estimator=args.estimator, steps=args.steps)
+    spec = RunSpec(config.scenarios[0].name, config.study.policies[0], config.study.estimators[0], 0, args.seed)
     run_study(config, args.out, overwrite=args.overwrite, executor="inline", progress=False, specs=[spec])
     report(load_results(args.out))
     return 0
