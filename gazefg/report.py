@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,10 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import StudyError
 from .scenario import Scenario, scenario_from_dict
 from .files import csv_text, read_csv, write_atomic
-from .study import META_FILE
+from .study import read_meta
 
 __all__ = ["Results", "load_results", "group_table", "print_table", "write_tables", "print_tables", "write_table"]
 
@@ -59,10 +57,7 @@ def _column(values: list[str]) -> np.ndarray:
 def load_results(out: str | Path) -> Results:
     """Read ``OUT/study.json``, ``summary.csv`` and ``steps.csv``."""
     out = Path(out)
-    meta_file = out / META_FILE
-    if not meta_file.is_file():
-        raise StudyError(f"{out} holds no study results ({META_FILE} not found)")
-    meta = json.loads(meta_file.read_text())
+    meta = read_meta(out)
     scenarios = {d["name"]: scenario_from_dict(d) for d in meta["config"]["scenario_data"]}
     summary_file = out / "summary.csv"
     summary = read_csv(summary_file) if summary_file.is_file() and summary_file.stat().st_size else []

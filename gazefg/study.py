@@ -29,7 +29,7 @@ from .registry import Registry
 from .scenario import Scenario
 
 __all__ = ["RunSpec", "RunResult", "run_seed", "plan_runs", "run_one", "run_study", "EXECUTORS",
-           "InlineExecutor", "ProcessExecutor", "assemble", "finished_keys"]
+           "InlineExecutor", "ProcessExecutor", "assemble", "finished_keys", "read_meta"]
 
 RUNS_DIR = "runs"
 META_FILE = "study.json"
@@ -244,10 +244,25 @@ def finished_keys(out: Path) -> set[str]:
     return {p.name[: -len(".json")] for p in runs.glob("*.json")} if runs.is_dir() else set()
 
 
+def read_meta(out: str | Path) -> dict[str, Any]:
+    """The study's ``OUT/study.json`` (resolved config and run plan); a missing, unreadable or
+    malformed one is a :class:`StudyError` naming the file."""
+    file = Path(out) / META_FILE
+    if not file.is_file():
+        raise StudyError(f"{out} holds no study results ({META_FILE} not found)")
+    try:
+        meta = json.loads(file.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise StudyError(f"{file}: cannot read the study's config and run plan ({exc})") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict) or not isinstance(meta.get("plan"), list):
+        raise StudyError(f"{file}: not a gazefg study file (no config and run plan)")
+    return meta
+
+
 def assemble(out: str | Path) -> list[dict[str, Any]]:
     """Rebuild ``summary.csv`` and ``steps.csv`` from the finished runs, in the study's order."""
     out = Path(out)
-    meta = json.loads((out / META_FILE).read_text())
+    meta = read_meta(out)
     done = finished_keys(out)
     summaries, steps = [], []
     for spec in (RunSpec(**s) for s in meta["plan"]):
@@ -267,12 +282,14 @@ _OUTPUTS = (RUNS_DIR, "summary.csv", "steps.csv", "figures", "tables")
 def _prepare(out: Path, config: StudyConfig, plan: list[RunSpec], resume: bool, overwrite: bool) -> set[str]:
     meta = {"config": config.to_dict(), "config_path": config.path, "plan": [asdict(s) for s in plan]}
     meta_file = out / META_FILE
+    if out.exists() and not out.is_dir():
+        raise StudyError(f"--out {out} is a file, not a directory; choose another --out")
     ours = [name for name in _OUTPUTS if (out / name).exists()]
     if ours and not meta_file.exists():
         raise StudyError(f"{out} holds {', '.join(ours)} but no {META_FILE}: it is not a gazefg study; "
                          f"choose another --out")
     if meta_file.exists() and not overwrite:
-        old = json.loads(meta_file.read_text())
+        old = read_meta(out)
         if not resume:
             raise StudyError(
                 f"{out} already holds a study ({len(finished_keys(out))} finished runs); pass --resume to "
@@ -280,15 +297,19 @@ def _prepare(out: Path, config: StudyConfig, plan: list[RunSpec], resume: bool, 
             )
         if old.get("config") != json.loads(json.dumps(meta["config"])) or old.get("plan") != meta["plan"]:
             raise StudyError(f"{out} holds a study with another config, seed or run count; --resume needs the same")
-    elif overwrite and meta_file.exists():
-        for name in (*_OUTPUTS, META_FILE):
-            target = out / name
-            if target.is_dir():
-                shutil.rmtree(target)
-            elif target.exists():
-                target.unlink()
-    (out / RUNS_DIR).mkdir(parents=True, exist_ok=True)
-    write_atomic(meta_file, json.dumps(meta, indent=1))
+    try:
+        if overwrite and meta_file.exists():
+            for name in (*_OUTPUTS, META_FILE):
+                target = out / name
+                if target.is_dir():
+                    shutil.rmtree(target)
+                elif target.exists():
+                    target.unlink()
+        (out / RUNS_DIR).mkdir(parents=True, exist_ok=True)
+        write_atomic(meta_file, json.dumps(meta, indent=1))
+    except OSError as exc:
+        where = f" ({exc.filename})" if exc.filename else ""
+        raise StudyError(f"cannot write the study into --out {out}: {exc.strerror or exc}{where}") from None
     return finished_keys(out)
 
 

@@ -206,3 +206,51 @@ def test_bad_seeds_are_one_line_errors(paper_config, tmp_path):
     assert not (tmp_path / "study.json").exists()
     with pytest.raises(StudyError, match="seed must be >= 0"):
         RunSpec("prior-off", "active", "ekf", 0, -5)
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "gazefg.cli", *args], capture_output=True, text=True, cwd=ROOT)
+
+
+def test_an_out_that_cannot_hold_a_study_is_a_one_line_error(paper_config, tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("mine")
+    with pytest.raises(StudyError, match=r"--out .*a_file is a file, not a directory"):
+        small(paper_config, a_file)
+    with pytest.raises(StudyError, match=r"cannot write the study into --out .*a_file/sub: Not a directory"):
+        small(paper_config, a_file / "sub")
+    assert a_file.read_text() == "mine"
+    for command in (["study", str(PAPER), "--runs", "1", "--no-progress"], ["run", str(PAPER), "--steps", "2"]):
+        done = _cli(*command, "--out", str(a_file / "sub"))
+        assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+        assert "cannot write the study into --out" in done.stderr
+
+
+def test_an_unwritable_out_is_a_study_error(paper_config, tmp_path, monkeypatch):
+    import gazefg.study as study
+
+    def refuse(path, text):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(study, "write_atomic", refuse)  # as root, chmod would not stop the write
+    with pytest.raises(StudyError, match=r"cannot write the study into --out .*: Permission denied \(.*study\.json\)"):
+        small(paper_config, tmp_path / "out")
+
+
+@pytest.mark.parametrize("text", ['{"config": {', "[]", "\xff\xfe"])
+def test_a_corrupt_study_json_is_named_and_the_runs_are_kept(paper_config, tmp_path, text):
+    from gazefg.study import assemble
+
+    run_study(paper_config, tmp_path, runs=1, executor="inline", progress=False)
+    (tmp_path / "study.json").write_bytes(text.encode("latin-1"))
+    before = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in (tmp_path / "runs").iterdir()}
+    assert len(before) == 2 * 4
+    pattern = r"study\.json: (cannot read the study's config and run plan|not a gazefg study file)"
+    for read in (lambda: load_results(tmp_path), lambda: assemble(tmp_path),
+                 lambda: run_study(paper_config, tmp_path, runs=1, executor="inline", progress=False, resume=True)):
+        with pytest.raises(StudyError, match=pattern):
+            read()
+    assert {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in (tmp_path / "runs").iterdir()} == before
+    for command in (["plot", str(tmp_path)], ["study", str(PAPER), "--out", str(tmp_path), "--resume"]):
+        done = _cli(*command)
+        assert done.returncode == 2 and done.stderr.count("\n") == 1 and "study.json: " in done.stderr, done.stderr
