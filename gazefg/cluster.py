@@ -34,22 +34,23 @@ class DaskExecutor:
         if not scheduler:
             raise StudyError("the distributed executor needs a scheduler address: --scheduler tcp://HOST:8786")
         try:
-            import distributed  # noqa: F401  (only checking that it is there)
+            from distributed import Client
         except ImportError:
             raise StudyError("the distributed executor needs the 'distributed' package: "
                              "pip install 'gazefg[cluster]'") from None
         self.scheduler = scheduler
         self.timeout_s = float(timeout_s)
-        self._client = None
         self._unseen: set = set()
-
-    def imap(self, fn: Callable, items: Iterable) -> Iterator:
-        from distributed import Client, as_completed
-
+        # Connect now, before the study writes anything into --out: an unreachable scheduler must not
+        # leave an empty study behind (the runner makes its executor before preparing --out).
         try:
             self._client = Client(self.scheduler, timeout=self.timeout_s)
         except (OSError, TimeoutError) as exc:
             raise StudyError(f"no Dask scheduler answered at {self.scheduler} within {self.timeout_s:g} s ({exc})") from None
+
+    def imap(self, fn: Callable, items: Iterable) -> Iterator:
+        from distributed import as_completed
+
         # pure=False: every run is its own task even if two were ever to look alike.
         futures = self._client.map(fn, list(items), pure=False)
         self._unseen = set(futures)

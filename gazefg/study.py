@@ -335,8 +335,13 @@ def run_study(
     """
     out = Path(out)
     plan = plan_runs(config, runs, seed) if specs is None else list(specs)
+    # the executor first: one that cannot start (no scheduler answers, ...) leaves --out untouched
     pool = EXECUTORS.make(executor, jobs=jobs, **({} if scheduler is None else {"scheduler": scheduler}))
-    done = _prepare(out, config, plan, resume, overwrite)
+    try:
+        done = _prepare(out, config, plan, resume, overwrite)
+    except BaseException:
+        pool.shutdown()
+        raise
     todo = [spec for spec in plan if spec.key not in done]
     bar = _Bar(progress, len(plan), len(plan) - len(todo))
     try:

@@ -36,7 +36,47 @@ def test_local_cluster_and_in_process_give_the_same_study(paper_config, tmp_path
 def test_no_scheduler_is_one_clear_error():
     with pytest.raises(StudyError, match="needs a scheduler address"):
         EXECUTORS.make("distributed", jobs=None)
-    pool = EXECUTORS.make("distributed", jobs=None, scheduler="tcp://127.0.0.1:9", timeout_s=0.5)
-    with pytest.raises(StudyError, match=r"no Dask scheduler answered at tcp://127.0.0.1:9"):
-        list(pool.imap(abs, [1]))
-    pool.shutdown()
+    with pytest.raises(StudyError, match=r"no Dask scheduler answered at tcp://127.0.0.1:9 within 0.5 s"):
+        EXECUTORS.make("distributed", jobs=None, scheduler="tcp://127.0.0.1:9", timeout_s=0.5)
+
+
+def test_an_unreachable_scheduler_leaves_no_study_behind(paper_config, tmp_path, monkeypatch):
+    import gazefg.cluster as cluster
+
+    class Quick(cluster.DaskExecutor):  # the default 10 s timeout, shortened for the test
+        def __init__(self, jobs=None, scheduler=None, timeout_s=0.5):
+            super().__init__(jobs, scheduler, timeout_s)
+
+    monkeypatch.setattr(cluster, "DaskExecutor", Quick)
+    out = tmp_path / "out"
+    with pytest.raises(StudyError) as caught:
+        run_study(paper_config, out, runs=1, progress=False, executor="distributed", scheduler="tcp://127.0.0.1:9")
+    message = str(caught.value)
+    assert "\n" not in message and message.startswith("no Dask scheduler answered at tcp://127.0.0.1:9")
+    assert not out.exists()  # a retry is not told that --out "already holds a study"
+
+
+class Recording:
+    """An executor that only records being shut down."""
+
+    shut: list = []
+
+    def __init__(self, jobs=None):
+        pass
+
+    def imap(self, fn, items):
+        return map(fn, items)
+
+    def finished(self):
+        return iter(())
+
+    def shutdown(self):
+        Recording.shut.append(True)
+
+
+def test_an_out_that_is_refused_shuts_the_executor_down(paper_config, tmp_path, monkeypatch):
+    monkeypatch.setitem(EXECUTORS.table, "recording", f"{__name__}:Recording")
+    (tmp_path / "figures").mkdir()  # not a study: refused
+    with pytest.raises(StudyError, match="not a gazefg study"):
+        run_study(paper_config, tmp_path, runs=1, progress=False, executor="recording")
+    assert Recording.shut == [True]
