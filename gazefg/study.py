@@ -26,9 +26,11 @@ from .errors import GazefgError, StudyError
 from .files import csv_text, read_csv, write_atomic
 from .loop import StepRecord, run_episode
 from .registry import Registry
+from .rig import Rig
 from .scenario import Scenario
+from .world import Truth, World
 
-__all__ = ["RunSpec", "RunResult", "run_seed", "plan_runs", "run_one", "run_study", "EXECUTORS",
+__all__ = ["RunSpec", "RunResult", "Episode", "run_seed", "plan_runs", "episode", "run_one", "run_study", "EXECUTORS",
            "InlineExecutor", "ProcessExecutor", "assemble", "finished_keys", "read_meta"]
 
 RUNS_DIR = "runs"
@@ -87,11 +89,27 @@ def plan_runs(config: StudyConfig, runs: int | None = None, seed: int | None = N
 
 
 # --- one run ----------------------------------------------------------------------------------
-def run_one(config: StudyConfig, spec: RunSpec, on_step: Callable[[StepRecord], None] | None = None) -> RunResult:
-    """Run one episode of ``spec`` and turn its records into table rows."""
+@dataclass(frozen=True, eq=False)
+class Episode:
+    """What one played episode leaves: its scenario and rig, the step records, the world's final truth
+    (``None`` without ground truth)."""
+
+    scenario: Scenario
+    rig: Rig
+    records: list[StepRecord]
+    truth: Truth | None
+
+
+def episode(config: StudyConfig, spec: RunSpec,
+            on_step: Callable[[StepRecord, World], None] | None = None) -> Episode:
+    """Play the episode of ``spec``: the rig, world, belief, policy and navigator ``config`` builds,
+    seeded by ``spec.seed``. ``on_step(record, world)`` is called after every step, with the world
+    still live (e.g. to grab its camera frames). The one place a run's episode is set up, so any
+    re-run of a study's run (``studies/paper_bullet.py``) is the same episode."""
     scenario = config.scenario(spec.scenario)
     rig = config.build_rig()
     world = config.make_world(scenario, rig)
+    hook = None if on_step is None else (lambda record: on_step(record, world))
     try:
         records, final = run_episode(
             world,
@@ -103,14 +121,21 @@ def run_one(config: StudyConfig, spec: RunSpec, on_step: Callable[[StepRecord], 
             seed=spec.seed,
             dt=config.study.dt,
             initial_mode=config.study.initial_mode,
-            on_step=on_step,
+            on_step=hook,
         ), world.truth()
     except GazefgError as exc:
         raise StudyError(f"run {spec.key} (seed {spec.seed}) failed: {exc}") from exc
     finally:
         world.close()
-    steps = [step_row(config.study.name, spec, r, rig.mode_names) for r in records]
-    return RunResult(spec, summary_row(spec, records, scenario, None if final is None else final.visited), steps)
+    return Episode(scenario, rig, records, final)
+
+
+def run_one(config: StudyConfig, spec: RunSpec, on_step: Callable[[StepRecord], None] | None = None) -> RunResult:
+    """Run one episode of ``spec`` and turn its records into table rows."""
+    played = episode(config, spec, None if on_step is None else (lambda record, world: on_step(record)))
+    steps = [step_row(config.study.name, spec, r, played.rig.mode_names) for r in played.records]
+    visited = None if played.truth is None else played.truth.visited
+    return RunResult(spec, summary_row(spec, played.records, played.scenario, visited), steps)
 
 
 def _f(x: float) -> float | str:

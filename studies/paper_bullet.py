@@ -19,33 +19,25 @@ import argparse
 import sys
 
 from gazefg.config import load_config
-from gazefg.loop import run_episode
 from gazefg.report import load_results
 from gazefg.sim.bullet_report import DETECTOR_HEADERS, detector_table, image_strip, write_detector_table
-from gazefg.study import RunSpec
+from gazefg.study import RunSpec, episode
 
 
 def capture(config, spec: RunSpec, steps_at: list[int] | None):
     """Re-run ``spec``; the frames at ``steps_at`` (or at each landmark's first sighting) and the modes."""
-    scenario = config.scenario(spec.scenario)
-    rig = config.build_rig()
-    world = config.make_world(scenario, rig)
     frames, modes, first_seen = {}, [], set()
 
-    def on_step(record) -> None:
+    def on_step(record, world) -> None:
         modes.append(record.observed_mode)
         new = set(record.seen) - first_seen
         first_seen.update(record.seen)
         if (steps_at is None and new) or (steps_at is not None and record.t in steps_at):
             frames[record.t] = (record.t, record.observed_mode, world.last_frame)
 
-    try:
-        run_episode(world, config.make_belief(scenario, spec.estimator), config.make_policy(spec.policy, rig),
-                    config.make_navigator(scenario), rig, steps=config.study.steps, seed=spec.seed,
-                    dt=config.study.dt, initial_mode=config.study.initial_mode, on_step=on_step)
-    finally:
-        world.close()
-    return [frames[t] for t in sorted(frames)], modes, tuple(c.name for c in rig.cameras), scenario.marker_ids
+    played = episode(config, spec, on_step)  # the study's own episode set-up: the same episode
+    cameras = tuple(c.name for c in played.rig.cameras)
+    return [frames[t] for t in sorted(frames)], modes, cameras, played.scenario.marker_ids
 
 
 def main() -> int:

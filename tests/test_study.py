@@ -57,6 +57,20 @@ def test_a_run_is_reproducible_and_matches_its_summary(paper_config):
     assert a.summary["first_seen_1"] == first
 
 
+def test_episode_hands_the_live_world_to_on_step_and_run_one_is_that_episode(paper_config):
+    from gazefg.study import episode, step_row
+
+    spec = plan_runs(paper_config, runs=1)[0]
+    calls = []
+    played = episode(paper_config, spec, lambda record, world: calls.append((record.t, world, world.truth().pose)))
+    assert [t for t, _, _ in calls] == [r.t for r in played.records] == list(range(paper_config.study.steps))
+    assert len({id(world) for _, world, _ in calls}) == 1
+    np.testing.assert_array_equal(calls[-1][2], played.truth.pose)  # the world was live at every step
+    strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("t_")} for r in rows]  # noqa: E731
+    rows = [step_row(paper_config.study.name, spec, r, played.rig.mode_names) for r in played.records]
+    assert strip(rows) == strip(run_one(paper_config, spec).steps)
+
+
 def test_process_pool_gives_the_same_results_as_in_process(paper_config, tmp_path):
     inline = small(paper_config, tmp_path / "a")
     pooled = run_study(paper_config, tmp_path / "b", runs=2, executor="process", jobs=2, progress=False)
