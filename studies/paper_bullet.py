@@ -19,7 +19,8 @@ import argparse
 import sys
 
 from gazefg.config import load_config
-from gazefg.report import load_results
+from gazefg.errors import GazefgError
+from gazefg.report import load_results, print_tables
 from gazefg.sim.bullet_report import DETECTOR_HEADERS, detector_table, image_strip, write_detector_table
 from gazefg.study import RunSpec, episode
 
@@ -40,6 +41,17 @@ def capture(config, spec: RunSpec, steps_at: list[int] | None):
     return [frames[t] for t in sorted(frames)], modes, cameras, played.scenario.marker_ids
 
 
+def steps_list(text: str) -> list[int]:
+    """``--at 5,20,40``: steps (>= 0) for the image strip."""
+    try:
+        steps = [int(t) for t in text.split(",")]
+    except ValueError:
+        steps = []
+    if not steps or min(steps) < 0:
+        raise argparse.ArgumentTypeError(f"--at takes comma-separated steps >= 0, e.g. 5,20,40; got {text!r}")
+    return steps
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("out", help="the bullet study's output directory")
@@ -47,17 +59,26 @@ def main() -> int:
     parser.add_argument("--scenario", default="prior-off")
     parser.add_argument("--policy", default="active")
     parser.add_argument("--run", type=int, default=0)
-    parser.add_argument("--at", help="comma-separated steps for the image strip (default: first sightings)")
+    parser.add_argument("--at", type=steps_list,
+                        help="comma-separated steps for the image strip (default: first sightings)")
     args = parser.parse_args()
+    try:
+        return extras(args)
+    except GazefgError as exc:
+        print(f"paper_bullet: error: {exc}", file=sys.stderr)
+        return 2
 
+
+def extras(args: argparse.Namespace) -> int:
+    """The detector table and the image strip of the study in ``args.out``."""
     results = load_results(args.out)
     rows = detector_table(results)
     if not rows:
         print(f"{args.out}: no detector statistics (not a bullet study?)", file=sys.stderr)
         return 2
-    print(" | ".join(DETECTOR_HEADERS.values()))
-    for row in rows:
-        print(" | ".join(f"{row[k]:.2f}" if isinstance(row[k], float) else str(row[k]) for k in DETECTOR_HEADERS))
+    cells = [[f"{row[k]:.2f}" if isinstance(row[k], float) else str(row[k]) for k in DETECTOR_HEADERS] for row in rows]
+    print_tables(f"{results.meta['config']['study']['name']}: detector", list(DETECTOR_HEADERS.values()), cells,
+                 width=200)
     written = write_detector_table(results, rows)
 
     config = load_config(args.config or results.meta["config_path"])
@@ -67,8 +88,7 @@ def main() -> int:
         print(f"{args.out}: the study has no run {args.run} of {args.scenario} with {args.policy}", file=sys.stderr)
         return 2
     spec = chosen[0]
-    steps_at = None if args.at is None else [int(t) for t in args.at.split(",")]
-    frames, modes, cameras, marker_ids = capture(config, spec, steps_at)
+    frames, modes, cameras, marker_ids = capture(config, spec, args.at)
     saved = results.runs.get((spec.scenario, spec.policy, spec.estimator, spec.run))
     if saved is not None and list(saved["observed_mode"]) != modes:
         print("warning: the re-run's modes differ from the saved run's (was the config changed?)", file=sys.stderr)

@@ -1,5 +1,6 @@
 """The pybullet study config and its extras script run end to end (tiny: 1 run, few steps, low resolution)."""
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -61,10 +62,29 @@ def test_the_bullet_study_and_its_extras_run(tmp_path):
                             capture_output=True, text=True, cwd=ROOT)
     assert extras.returncode == 0, extras.stderr
     assert "warning" not in extras.stderr  # the re-run reproduced the study's run
+    assert "paper-bullet: detector — prior-off" in extras.stdout  # the report's table, one per scenario
     table = (out / "tables" / "detector.md").read_text().splitlines()
     assert len(table) == 2 + 4 and "prior-off" in table[2]
     strip = cv2.imread(str(out / "figures" / "image_strip_prior-off_active.png"))
     assert strip is not None and strip.shape[0] > 100
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--at", "0,x"], r"argument --at: --at takes comma-separated steps >= 0, e\.g\. 5,20,40; got '0,x'"),
+    (["--at=-1"], r"argument --at: .*got '-1'"),
+])
+def test_the_extras_script_names_a_bad_at(tmp_path, args, message):
+    done = subprocess.run([sys.executable, "studies/paper_bullet.py", str(tmp_path), *args],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert re.search(message, done.stderr.strip().splitlines()[-1]), done.stderr  # after argparse's usage line
+
+
+def test_the_extras_script_reports_a_gazefg_error_in_one_line(tmp_path):
+    done = subprocess.run([sys.executable, "studies/paper_bullet.py", str(tmp_path)],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 2
+    assert re.fullmatch(r"paper_bullet: error: .* holds no study results \(study\.json not found\)\n", done.stderr)
 
 
 def test_detect_cli_prints_the_marker_and_its_bearing(tmp_path):
