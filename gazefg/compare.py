@@ -107,13 +107,14 @@ def paired_visits(results: Results, group: tuple[str, str, str], reference: str)
     return only_ref, only_mine, float(p)
 
 
-def comparison_table(results: Results) -> list[dict[str, Any]]:
-    """One row per (scenario, policy, estimator), extending the study's summary table. Visits are
-    also compared run by run with the study's first estimator (the reference)."""
+def comparison_table(results: Results, summary_rows: list[dict[str, Any]] | None = None) -> list[dict[str, Any]]:
+    """One row per (scenario, policy, estimator), extending the study's summary table (``summary_rows``,
+    :func:`~gazefg.report.group_table`'s rows, computed here if not given). Visits are also compared
+    run by run with the study's first estimator (the reference)."""
     rows = []
-    mode_names = list(results.meta["config"]["rig"]["gaze_deg"])
-    reference = _estimators(results)[0]
-    for base in group_table(results):
+    mode_names = results.mode_names
+    reference = results.estimators()[0]
+    for base in group_table(results) if summary_rows is None else summary_rows:
         group = (base["scenario"], base["policy"], base["estimator"])
         n = results.scenarios[group[0]].n_landmarks
         runs = results.runs_of(group)
@@ -181,19 +182,15 @@ def _cells(row: dict[str, Any], mode_names: list[str]) -> list[str]:
 
 def print_comparison(results: Results, rows: list[dict[str, Any]]) -> None:
     """The comparison table on the terminal, one table per scenario."""
-    mode_names = list(results.meta["config"]["rig"]["gaze_deg"])
+    mode_names = results.mode_names
     print_tables(f"{results.meta['config']['study']['name']}: estimators compared", _HEADERS,
                  [_cells(r, mode_names) for r in rows], left=("policy", "estimator", "modes [%]"), width=200)
 
 
 def write_comparison(results: Results, rows: list[dict[str, Any]]) -> list[Path]:
     """``tables/estimators.csv`` (numbers) and ``tables/estimators.md`` (the printed table)."""
-    mode_names = list(results.meta["config"]["rig"]["gaze_deg"])
+    mode_names = results.mode_names
     return write_table(results.out / "tables", "estimators", rows, _HEADERS, [_cells(r, mode_names) for r in rows])
-
-
-def _estimators(results: Results) -> list[str]:
-    return list(dict.fromkeys(g[2] for g in results.groups()))
 
 
 def nees_figure(results: Results, scenario: str, folder: Path) -> Path:
@@ -201,9 +198,9 @@ def nees_figure(results: Results, scenario: str, folder: Path) -> Path:
     estimators."""
     groups = [g for g in results.groups() if g[0] == scenario]
     policies = list(dict.fromkeys(g[1] for g in groups))
-    estimators = _estimators(results)
+    estimators = results.estimators()
     n = results.scenarios[scenario].n_landmarks
-    dt = float(results.meta["config"]["study"]["dt"])
+    dt = results.dt
     fig, axes = plt.subplots(len(policies), len(estimators), figsize=(4.2 * len(estimators), 3.2 * len(policies)),
                              sharex=True, sharey=True, squeeze=False)
     for (p, e), ax in np.ndenumerate(axes):
@@ -238,8 +235,8 @@ def nees_figure(results: Results, scenario: str, folder: Path) -> Path:
 def rmse_figure(results: Results, scenario: str, folder: Path) -> Path:
     """RMSE of the robot-frame landmark positions over time, per estimator and policy."""
     n = results.scenarios[scenario].n_landmarks
-    dt = float(results.meta["config"]["study"]["dt"])
-    estimators = _estimators(results)
+    dt = results.dt
+    estimators = results.estimators()
     fig, ax = plt.subplots(figsize=(7.0, 4.0))
     for group in (g for g in results.groups() if g[0] == scenario):
         runs = results.runs_of(group)
@@ -267,7 +264,7 @@ def _bars(ax, rows: list[dict[str, Any]], estimators: list[str], labels: list[st
 
 def visits_figure(results: Results, rows: list[dict[str, Any]], folder: Path) -> Path:
     """Runs that visited every landmark, and landmarks visited on average, per estimator."""
-    estimators = _estimators(results)
+    estimators = results.estimators()
     labels = list(dict.fromkeys(f"{r['scenario']}\n{r['policy']}" for r in rows))
     fig, (left, right) = plt.subplots(1, 2, figsize=(10.0, 3.8))
     _bars(left, rows, estimators, labels, lambda r: r["visited_all_pct"])
@@ -285,7 +282,7 @@ def visits_figure(results: Results, rows: list[dict[str, Any]], folder: Path) ->
 
 def cost_figure(results: Results, folder: Path) -> Path:
     """Median and 95th-percentile milliseconds per step for estimation and for the decision."""
-    estimators = _estimators(results)
+    estimators = results.estimators()
     fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6))
     for ax, column, title in ((axes[0], "t_estimate_ms", "estimation (update + predict)"),
                               (axes[1], "t_decide_ms", "decision (active policy)")):
@@ -319,8 +316,9 @@ def draw_comparison(results: Results, rows: list[dict[str, Any]]) -> list[Path]:
     return written + [visits_figure(results, rows, folder), cost_figure(results, folder)]
 
 
-def report_comparison(results: Results) -> list[Path]:
-    """Print the comparison and write its tables and figures (for a study of several estimators)."""
-    rows = comparison_table(results)
+def report_comparison(results: Results, summary_rows: list[dict[str, Any]] | None = None) -> list[Path]:
+    """Print the comparison and write its tables and figures (for a study of several estimators);
+    ``summary_rows`` as for :func:`comparison_table`."""
+    rows = comparison_table(results, summary_rows)
     print_comparison(results, rows)
     return write_comparison(results, rows) + draw_comparison(results, rows)

@@ -26,7 +26,7 @@ _ESTIMATOR_LINES = ("-", "--", ":", "-.")
 def _style(results: Results, group: tuple[str, str, str], i: int) -> tuple[str, str]:
     """Colour by policy; line style by policy too, or by estimator when a study compares several."""
     colour, line = _STYLE.get(group[1], (f"C{i + 3}", "-."))
-    estimators = list(dict.fromkeys(g[2] for g in results.groups()))
+    estimators = results.estimators()
     if len(estimators) > 1:
         line = _ESTIMATOR_LINES[estimators.index(group[2]) % len(_ESTIMATOR_LINES)]
     return colour, line
@@ -78,7 +78,7 @@ def trajectories(results: Results, scenario: str, folder: Path) -> list[Path]:
 
 def entropy(results: Results, scenario: str, folder: Path) -> list[Path]:
     """Mean differential entropy of the belief over time with 95 % confidence intervals (paper Fig. 4)."""
-    dt = float(results.meta["config"]["study"]["dt"])
+    dt = results.dt
     fig, ax = plt.subplots(figsize=(7.0, 4.0))
     for i, group in enumerate(g for g in results.groups() if g[0] == scenario):
         runs = results.runs_of(group)
@@ -102,8 +102,8 @@ def entropy(results: Results, scenario: str, folder: Path) -> list[Path]:
 
 def modes(results: Results, scenario: str, folder: Path, run: int = 0) -> list[Path]:
     """Camera mode and belief entropy over time for one run of each adaptive policy (paper Fig. 6)."""
-    names = list(results.meta["config"]["rig"]["gaze_deg"])
-    dt = float(results.meta["config"]["study"]["dt"])
+    names = results.mode_names
+    dt = results.dt
     groups = [g for g in results.groups() if g[0] == scenario and g[1] != "fixed"]
     written: list[Path] = []
     for group in groups:

@@ -46,6 +46,20 @@ class Results:
     def runs_of(self, group: Group) -> list[dict[str, np.ndarray]]:
         return [v for k, v in self.runs.items() if k[:3] == group]
 
+    def estimators(self) -> list[str]:
+        """The estimators of the finished runs, in the study's order."""
+        return list(dict.fromkeys(g[2] for g in self.groups()))
+
+    @property
+    def mode_names(self) -> list[str]:
+        """The rig's camera modes, in order (``[rig] gaze_deg``)."""
+        return list(self.meta["config"]["rig"]["gaze_deg"])
+
+    @property
+    def dt(self) -> float:
+        """The step length, s (``[study] dt``)."""
+        return float(self.meta["config"]["study"]["dt"])
+
 
 def _column(values: list[str]) -> np.ndarray:
     try:

@@ -86,3 +86,20 @@ def test_a_bad_lag_in_the_config_names_file_and_key(tmp_path, value, message):
     (tmp_path / "est.toml").write_text(text)
     with pytest.raises(ConfigError, match=rf"est.toml: estimators.smoother.*{message}"):
         load_config(tmp_path / "est.toml")
+
+
+def test_results_know_their_modes_step_and_estimators(results):
+    assert results.mode_names == list("abcdef") and results.dt == 1.0
+    assert results.estimators() == ["ekf", "ekf-slam", "smoother"]
+
+
+@pytest.mark.slow
+def test_the_comparison_reuses_the_summary_rows(results, monkeypatch):
+    import gazefg.compare as compare
+    from gazefg.report import group_table
+
+    rows = group_table(results)
+    monkeypatch.setattr(compare, "group_table", lambda r: pytest.fail("the summary rows were computed again"))
+    table = compare.comparison_table(results, rows)
+    assert [(r["scenario"], r["policy"], r["estimator"]) for r in table] == \
+        [(r["scenario"], r["policy"], r["estimator"]) for r in rows]

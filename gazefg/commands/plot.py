@@ -19,10 +19,10 @@ def report(results) -> None:
     rows = group_table(results)
     print_table(results, rows)
     written = write_tables(results, rows) + draw_all(results)
-    if len({group[2] for group in results.groups()}) > 1:  # several estimators: compare them
+    if len(results.estimators()) > 1:  # several estimators: compare them
         from ..compare import report_comparison
 
-        written += report_comparison(results)
+        written += report_comparison(results, rows)
     print(f"wrote {len(written)} files under {results.out} (tables/, figures/)")
 
 
