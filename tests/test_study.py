@@ -187,26 +187,25 @@ def test_a_failing_run_is_named(paper_config, tmp_path, monkeypatch):
     import gazefg.study as study
     from gazefg.errors import EstimatorError
 
-    real = study.run_episode
-
     def broken(*args, **kwargs):
         raise EstimatorError("EKF of landmark 2 became non-finite")
 
     monkeypatch.setattr(study, "run_episode", broken)
     with pytest.raises(StudyError, match=r"run prior-off__active__ekf__000 \(seed \d+\) failed: EKF of landmark 2"):
         small(paper_config, tmp_path)
-    monkeypatch.setattr(study, "run_episode", real)
 
 
 def test_process_pool_hands_over_runs_finished_during_an_interruption():
+    from concurrent.futures import wait
+
     from gazefg.study import ProcessExecutor
 
     pool = ProcessExecutor(jobs=2)
     results = pool.imap(abs, [-1, -2, -3, -4])
     first = next(results)
-    import time
-
-    time.sleep(1.0)  # the other three finish meanwhile; the consumer "is interrupted" here
+    # the consumer "is interrupted" here, while the other three finish
+    assert len(pool._unseen) == 3
+    wait(pool._unseen, timeout=60)
     rest = sorted(pool.finished())
     pool.shutdown()
     assert sorted([first, *rest]) == [1, 2, 3, 4]
