@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 EXTRAS ?= test,hw
 
-.PHONY: demo test bench study study-bullet study-bullet-sensitivity clean
+.PHONY: demo test bench study-bullet study-bullet-sensitivity clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
