@@ -267,3 +267,17 @@ def test_a_corrupt_study_json_is_named_and_the_runs_are_kept(paper_config, tmp_p
     for command in (["plot", str(tmp_path)], ["study", str(PAPER), "--out", str(tmp_path), "--resume"]):
         done = _cli(*command)
         assert done.returncode == 2 and done.stderr.count("\n") == 1 and "study.json: " in done.stderr, done.stderr
+
+
+def test_cli_study_reports_an_interruption_on_stderr(tmp_path, monkeypatch, capsys):
+    import gazefg.study as study
+    from gazefg.cli import main
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(study, "run_study", interrupted)
+    assert main(["study", str(PAPER), "--out", str(tmp_path / "out")]) == 130
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.startswith("gazefg: interrupted; finished runs are kept in ") and "--resume" in captured.err

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 HELP = "run a study (scenarios × policies × estimators × runs) into an output directory"
 
@@ -35,7 +36,8 @@ def run(args: argparse.Namespace) -> int:
         run_study(config, args.out, runs=args.runs, seed=args.seed, resume=args.resume, overwrite=args.overwrite,
                   executor=executor, jobs=args.jobs, progress=not args.no_progress, scheduler=args.scheduler)
     except KeyboardInterrupt:
-        print(f"gazefg: interrupted; finished runs are kept in {args.out} — rerun with --resume to continue")
+        print(f"gazefg: interrupted; finished runs are kept in {args.out} — rerun with --resume to continue",
+              file=sys.stderr)
         return 130
     report(load_results(args.out))
     return 0
