@@ -59,12 +59,14 @@ class Registry:
             params.pop(key, None)
         return params
 
-    def check_params(self, name: str, params: dict[str, Any], sources: dict[str, str] | None = None) -> None:
+    def check_params(self, name: str, params: dict[str, Any], sources: dict[str, str] | None = None, *,
+                     also_suggest: tuple[str, ...] = ()) -> None:
         """Raise a :class:`ConfigError` naming the first key ``name`` does not take.
 
         A key that is one of the caller's ``context`` names is not a config key of the part: the
         message says where it is set instead (``sources``: context name → where, e.g.
-        ``"[motion] control_var"``). Suggestions ("did you mean") come from the config keys only.
+        ``"[motion] control_var"``). Suggestions ("did you mean") come from the config keys, and from
+        ``also_suggest`` (:meth:`make` adds the context keywords, which its caller may pass).
         """
         allowed = self.params(name)
         keys = f"its config keys are {', '.join(allowed) or 'none'}"
@@ -78,8 +80,8 @@ class Registry:
                     f"{where if where else 'the caller'}, not from its own table; {keys}",
                     key=key,
                 )
-            raise ConfigError(f"{self.kind} {name!r} has no parameter {key!r}{did_you_mean(key, allowed)}; {keys}",
-                              key=key)
+            hint = did_you_mean(key, [*allowed, *also_suggest])
+            raise ConfigError(f"{self.kind} {name!r} has no parameter {key!r}{hint}; {keys}", key=key)
 
     def make(self, name: str, *args: Any, **kwargs: Any) -> Any:
         """Build ``name`` from positional ``args``, the caller's context keywords (passed where the
@@ -87,5 +89,5 @@ class Registry:
         cls = self.cls(name)
         accepted = inspect.signature(cls).parameters
         context = {k: kwargs.pop(k) for k in self.context if k in kwargs}
-        self.check_params(name, kwargs)
+        self.check_params(name, kwargs, also_suggest=self.context)
         return cls(*args, **{k: v for k, v in context.items() if k in accepted}, **kwargs)
