@@ -285,7 +285,8 @@ def _coerce(value: Any, hint: Any, key: str, file: str | None) -> Any:
             items = [args[0]] * len(value)
         else:
             if len(value) != len(args):
-                raise ConfigError(f"must have {len(args)} entries ({_type_name(hint)}), got {value!r}", file=file, key=key)
+                raise ConfigError(f"must have {len(args)} entries ({_type_name(hint)}), got {value!r}",
+                                  file=file, key=key)
             items = list(args)
         return [_coerce(v, item, f"{key}[{i}]", file) for i, (v, item) in enumerate(zip(value, items))]
     if origin is dict:
