@@ -3,7 +3,8 @@
 Every section is a frozen dataclass whose defaults are the paper's values (SPEC.md). A wrong key, a
 wrong type or a bad value raises :class:`~gazefg.errors.ConfigError` naming the file, the dotted key
 and what is allowed. Part parameters (``[estimators.NAME]``, ``[policies.NAME]``, ``[worlds.NAME]``)
-are the constructor keywords of the part, checked against its signature and by building it once.
+are the constructor keywords of the part, checked against its signature and by building it once —
+every part the study uses and every part that has a table, used or not.
 """
 
 from __future__ import annotations
@@ -48,6 +49,13 @@ def _variances(v) -> str | None:
 
 def _nonempty(v) -> str | None:
     return None if len(v) > 0 else "must not be empty"
+
+
+def _names(v) -> str | None:
+    if not v:
+        return "must not be empty"
+    twice = [n for i, n in enumerate(v) if n in v[:i]]
+    return f"must name each part once ({twice[0]!r} is repeated)" if twice else None
 
 
 def _offsets(v) -> str | None:
@@ -121,11 +129,22 @@ class StudySection:
     runs: int = field(default=10, metadata=_check(_at_least_one))
     steps: int = field(default=150, metadata=_check(_at_least_one))
     dt: float = field(default=1.0, metadata=_check(_positive))
-    policies: list[str] = field(default_factory=lambda: ["active", "fixed"], metadata=_check(_nonempty))
-    estimators: list[str] = field(default_factory=lambda: ["ekf"], metadata=_check(_nonempty))
+    policies: list[str] = field(default_factory=lambda: ["active", "fixed"], metadata=_check(_names))
+    estimators: list[str] = field(default_factory=lambda: ["ekf"], metadata=_check(_names))
     world: str = "kinematic"
     initial_mode: str = "a"
 
+
+#: where the config sets what the caller passes a part (the registries' ``context`` names; see
+#: ``StudyConfig.make_belief``, ``make_policy`` and ``make_world``)
+CONTEXT_SOURCES = {
+    "control_cov": "[motion] control_var",
+    "dt": "[study] dt",
+    "rig": "[rig]",
+    "scenario": "[study] scenarios",
+    "prior_means": "the scenario files' prior_mean",
+    "prior_covs": "the scenario files' prior_var or prior_cov",
+}
 
 _SECTIONS = {"study": StudySection, "rig": RigConfig, "motion": MotionConfig, "navigation": NavigationConfig}
 _PART_TABLES = ("estimators", "policies", "worlds")
@@ -176,11 +195,11 @@ class StudyConfig:
 
         return self._built("policies", name, lambda: make_policy(name, rig, self.study.dt, **self.policies.get(name, {})))
 
-    def make_world(self, scenario: Scenario, rig: Rig):
-        """The configured world for ``scenario``."""
+    def make_world(self, scenario: Scenario, rig: Rig, name: str | None = None):
+        """The configured world (or the world ``name``, with its ``[worlds.NAME]`` table) for ``scenario``."""
         from .sim import WORLDS
 
-        name = self.study.world
+        name = name or self.study.world
         return self._built("worlds", name, lambda: WORLDS.make(
             name, scenario, rig=rig, control_cov=self.motion.control_cov, dt=self.study.dt, **self.worlds.get(name, {})))
 
@@ -209,6 +228,8 @@ class StudyConfig:
 # --- the typed loader -------------------------------------------------------------------------
 def _type_name(hint) -> str:
     origin = typing.get_origin(hint)
+    if hint is Ellipsis:
+        return "..."
     if origin is None:
         return "nothing" if hint is type(None) else getattr(hint, "__name__", str(hint))
     if origin is typing.Union or origin is types.UnionType:
@@ -252,21 +273,26 @@ def _coerce(value: Any, hint: Any, key: str, file: str | None) -> Any:
         if isinstance(value, str):
             return value
         raise bad
-    if origin in (list, tuple):
+    if origin is list:
         if not isinstance(value, list):
             raise bad
         item = args[0] if args else Any
         return [_coerce(v, item, f"{key}[{i}]", file) for i, v in enumerate(value)]
+    if origin is tuple:  # a TOML array; tuple[X, ...] any length, tuple[X, Y] item by item
+        if not isinstance(value, list):
+            raise bad
+        if len(args) == 2 and args[1] is Ellipsis:
+            items = [args[0]] * len(value)
+        else:
+            if len(value) != len(args):
+                raise ConfigError(f"must have {len(args)} entries ({_type_name(hint)}), got {value!r}",
+                                  file=file, key=key)
+            items = list(args)
+        return [_coerce(v, item, f"{key}[{i}]", file) for i, (v, item) in enumerate(zip(value, items))]
     if origin is dict:
         if not isinstance(value, dict):
             raise bad
         return {k: _coerce(v, args[1], f"{key}.{k}", file) for k, v in value.items()}
-    if hint is np.ndarray:
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise bad from None
-        return arr
     raise bad
 
 
@@ -313,7 +339,7 @@ def _part_params(registry: Registry, table: Any, file: str | None, prefix: str) 
         if not isinstance(params, dict):
             raise ConfigError("must be a table of parameters", file=file, key=at)
         try:
-            registry.check_params(name, params)
+            registry.check_params(name, params, CONTEXT_SOURCES)
         except ConfigError as exc:
             raise exc.within(file, at) from None
         hints = typing.get_type_hints(cls.__init__)
@@ -364,14 +390,19 @@ def config_from_dict(data: dict[str, Any], path: str | None = None) -> StudyConf
 
 
 def _dry_build(config: StudyConfig) -> None:
-    """Build every part once so a bad parameter value fails now, naming its key, not mid-study."""
+    """Build every part once so a bad parameter value fails now, naming its key, not mid-study: the
+    parts the study uses and every part that has a table in the config, used or not."""
     rig = config.build_rig()
-    for name in config.study.policies:
+    policies = dict.fromkeys([*config.study.policies, *config.policies])
+    estimators = dict.fromkeys([*config.study.estimators, *config.estimators])
+    worlds = dict.fromkeys([config.study.world, *config.worlds])
+    for name in policies:
         config.make_policy(name, rig)
     for scenario in config.scenarios:
-        for name in config.study.estimators:
+        for name in estimators:
             config.make_belief(scenario, name)
-        config.make_world(scenario, rig).close()
+        for name in worlds:
+            config.make_world(scenario, rig, name).close()
         config.make_navigator(scenario)
     try:
         rig.mode_index(config.study.initial_mode)
@@ -379,10 +410,20 @@ def _dry_build(config: StudyConfig) -> None:
         raise exc.within(config.path, "study.initial_mode") from None
 
 
-def single_run(config: StudyConfig, scenario: str, policy: str | None = None, estimator: str | None = None,
-               steps: int | None = None) -> StudyConfig:
-    """``config`` narrowed to one scenario, policy and estimator (any registered name), for one episode."""
-    chosen = config.scenario(scenario)
+def single_run(config: StudyConfig, scenario: str | None = None, policy: str | None = None,
+               estimator: str | None = None, steps: int | None = None) -> StudyConfig:
+    """``config`` narrowed to one scenario, policy and estimator (any registered name; ``None``: the
+    config's first), for one episode. A bad choice is an error naming its option (``--policy``, …)."""
+    from .estimators import ESTIMATORS
+    from .policy import POLICIES
+
+    chosen = config.scenarios[0] if scenario is None else config.scenario(scenario)
+    for option, name, registry in (("--policy", policy, POLICIES), ("--estimator", estimator, ESTIMATORS)):
+        if name is not None:
+            try:
+                registry.cls(name)
+            except ConfigError as exc:
+                raise ConfigError(f"{option}: {exc.message}") from None
     study = dataclasses.replace(
         config.study,
         policies=[policy or config.study.policies[0]],

@@ -26,10 +26,12 @@ from .errors import GazefgError, StudyError
 from .files import csv_text, read_csv, write_atomic
 from .loop import StepRecord, run_episode
 from .registry import Registry
+from .rig import Rig
 from .scenario import Scenario
+from .world import Truth, World
 
-__all__ = ["RunSpec", "RunResult", "run_seed", "plan_runs", "run_one", "run_study", "EXECUTORS",
-           "InlineExecutor", "ProcessExecutor", "assemble", "finished_keys"]
+__all__ = ["RunSpec", "RunResult", "Episode", "run_seed", "plan_runs", "episode", "run_one", "run_study", "EXECUTORS",
+           "InlineExecutor", "ProcessExecutor", "assemble", "finished_keys", "read_meta"]
 
 RUNS_DIR = "runs"
 META_FILE = "study.json"
@@ -87,11 +89,27 @@ def plan_runs(config: StudyConfig, runs: int | None = None, seed: int | None = N
 
 
 # --- one run ----------------------------------------------------------------------------------
-def run_one(config: StudyConfig, spec: RunSpec, on_step: Callable[[StepRecord], None] | None = None) -> RunResult:
-    """Run one episode of ``spec`` and turn its records into table rows."""
+@dataclass(frozen=True, eq=False)
+class Episode:
+    """What one played episode leaves: its scenario and rig, the step records, the world's final truth
+    (``None`` without ground truth)."""
+
+    scenario: Scenario
+    rig: Rig
+    records: list[StepRecord]
+    truth: Truth | None
+
+
+def episode(config: StudyConfig, spec: RunSpec,
+            on_step: Callable[[StepRecord, World], None] | None = None) -> Episode:
+    """Play the episode of ``spec``: the rig, world, belief, policy and navigator ``config`` builds,
+    seeded by ``spec.seed``. ``on_step(record, world)`` is called after every step, with the world
+    still live (e.g. to grab its camera frames). The one place a run's episode is set up, so any
+    re-run of a study's run (``studies/paper_bullet.py``) is the same episode."""
     scenario = config.scenario(spec.scenario)
     rig = config.build_rig()
     world = config.make_world(scenario, rig)
+    hook = None if on_step is None else (lambda record: on_step(record, world))
     try:
         records, final = run_episode(
             world,
@@ -103,14 +121,21 @@ def run_one(config: StudyConfig, spec: RunSpec, on_step: Callable[[StepRecord], 
             seed=spec.seed,
             dt=config.study.dt,
             initial_mode=config.study.initial_mode,
-            on_step=on_step,
+            on_step=hook,
         ), world.truth()
     except GazefgError as exc:
         raise StudyError(f"run {spec.key} (seed {spec.seed}) failed: {exc}") from exc
     finally:
         world.close()
-    steps = [step_row(config.study.name, spec, r, rig.mode_names) for r in records]
-    return RunResult(spec, summary_row(spec, records, scenario, None if final is None else final.visited), steps)
+    return Episode(scenario, rig, records, final)
+
+
+def run_one(config: StudyConfig, spec: RunSpec, on_step: Callable[[StepRecord], None] | None = None) -> RunResult:
+    """Run one episode of ``spec`` and turn its records into table rows."""
+    played = episode(config, spec, None if on_step is None else (lambda record, world: on_step(record)))
+    steps = [step_row(config.study.name, spec, r, played.rig.mode_names) for r in played.records]
+    visited = None if played.truth is None else played.truth.visited
+    return RunResult(spec, summary_row(spec, played.records, played.scenario, visited), steps)
 
 
 def _f(x: float) -> float | str:
@@ -244,10 +269,25 @@ def finished_keys(out: Path) -> set[str]:
     return {p.name[: -len(".json")] for p in runs.glob("*.json")} if runs.is_dir() else set()
 
 
+def read_meta(out: str | Path) -> dict[str, Any]:
+    """The study's ``OUT/study.json`` (resolved config and run plan); a missing, unreadable or
+    malformed one is a :class:`StudyError` naming the file."""
+    file = Path(out) / META_FILE
+    if not file.is_file():
+        raise StudyError(f"{out} holds no study results ({META_FILE} not found)")
+    try:
+        meta = json.loads(file.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise StudyError(f"{file}: cannot read the study's config and run plan ({exc})") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict) or not isinstance(meta.get("plan"), list):
+        raise StudyError(f"{file}: not a gazefg study file (no config and run plan)")
+    return meta
+
+
 def assemble(out: str | Path) -> list[dict[str, Any]]:
     """Rebuild ``summary.csv`` and ``steps.csv`` from the finished runs, in the study's order."""
     out = Path(out)
-    meta = json.loads((out / META_FILE).read_text())
+    meta = read_meta(out)
     done = finished_keys(out)
     summaries, steps = [], []
     for spec in (RunSpec(**s) for s in meta["plan"]):
@@ -267,12 +307,14 @@ _OUTPUTS = (RUNS_DIR, "summary.csv", "steps.csv", "figures", "tables")
 def _prepare(out: Path, config: StudyConfig, plan: list[RunSpec], resume: bool, overwrite: bool) -> set[str]:
     meta = {"config": config.to_dict(), "config_path": config.path, "plan": [asdict(s) for s in plan]}
     meta_file = out / META_FILE
+    if out.exists() and not out.is_dir():
+        raise StudyError(f"--out {out} is a file, not a directory; choose another --out")
     ours = [name for name in _OUTPUTS if (out / name).exists()]
     if ours and not meta_file.exists():
         raise StudyError(f"{out} holds {', '.join(ours)} but no {META_FILE}: it is not a gazefg study; "
                          f"choose another --out")
     if meta_file.exists() and not overwrite:
-        old = json.loads(meta_file.read_text())
+        old = read_meta(out)
         if not resume:
             raise StudyError(
                 f"{out} already holds a study ({len(finished_keys(out))} finished runs); pass --resume to "
@@ -280,15 +322,19 @@ def _prepare(out: Path, config: StudyConfig, plan: list[RunSpec], resume: bool, 
             )
         if old.get("config") != json.loads(json.dumps(meta["config"])) or old.get("plan") != meta["plan"]:
             raise StudyError(f"{out} holds a study with another config, seed or run count; --resume needs the same")
-    elif overwrite and meta_file.exists():
-        for name in (*_OUTPUTS, META_FILE):
-            target = out / name
-            if target.is_dir():
-                shutil.rmtree(target)
-            elif target.exists():
-                target.unlink()
-    (out / RUNS_DIR).mkdir(parents=True, exist_ok=True)
-    write_atomic(meta_file, json.dumps(meta, indent=1))
+    try:
+        if overwrite and meta_file.exists():
+            for name in (*_OUTPUTS, META_FILE):
+                target = out / name
+                if target.is_dir():
+                    shutil.rmtree(target)
+                elif target.exists():
+                    target.unlink()
+        (out / RUNS_DIR).mkdir(parents=True, exist_ok=True)
+        write_atomic(meta_file, json.dumps(meta, indent=1))
+    except OSError as exc:
+        where = f" ({exc.filename})" if exc.filename else ""
+        raise StudyError(f"cannot write the study into --out {out}: {exc.strerror or exc}{where}") from None
     return finished_keys(out)
 
 
@@ -314,8 +360,13 @@ def run_study(
     """
     out = Path(out)
     plan = plan_runs(config, runs, seed) if specs is None else list(specs)
+    # the executor first: one that cannot start (no scheduler answers, ...) leaves --out untouched
     pool = EXECUTORS.make(executor, jobs=jobs, **({} if scheduler is None else {"scheduler": scheduler}))
-    done = _prepare(out, config, plan, resume, overwrite)
+    try:
+        done = _prepare(out, config, plan, resume, overwrite)
+    except BaseException:
+        pool.shutdown()
+        raise
     todo = [spec for spec in plan if spec.key not in done]
     bar = _Bar(progress, len(plan), len(plan) - len(todo))
     try:

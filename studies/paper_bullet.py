@@ -19,33 +19,37 @@ import argparse
 import sys
 
 from gazefg.config import load_config
-from gazefg.loop import run_episode
-from gazefg.report import load_results
+from gazefg.errors import GazefgError
+from gazefg.report import load_results, print_tables
 from gazefg.sim.bullet_report import DETECTOR_HEADERS, detector_table, image_strip, write_detector_table
-from gazefg.study import RunSpec
+from gazefg.study import RunSpec, episode
 
 
 def capture(config, spec: RunSpec, steps_at: list[int] | None):
     """Re-run ``spec``; the frames at ``steps_at`` (or at each landmark's first sighting) and the modes."""
-    scenario = config.scenario(spec.scenario)
-    rig = config.build_rig()
-    world = config.make_world(scenario, rig)
     frames, modes, first_seen = {}, [], set()
 
-    def on_step(record) -> None:
+    def on_step(record, world) -> None:
         modes.append(record.observed_mode)
         new = set(record.seen) - first_seen
         first_seen.update(record.seen)
         if (steps_at is None and new) or (steps_at is not None and record.t in steps_at):
             frames[record.t] = (record.t, record.observed_mode, world.last_frame)
 
+    played = episode(config, spec, on_step)  # the study's own episode set-up: the same episode
+    cameras = tuple(c.name for c in played.rig.cameras)
+    return [frames[t] for t in sorted(frames)], modes, cameras, played.scenario.marker_ids
+
+
+def steps_list(text: str) -> list[int]:
+    """``--at 5,20,40``: steps (>= 0) for the image strip."""
     try:
-        run_episode(world, config.make_belief(scenario, spec.estimator), config.make_policy(spec.policy, rig),
-                    config.make_navigator(scenario), rig, steps=config.study.steps, seed=spec.seed,
-                    dt=config.study.dt, initial_mode=config.study.initial_mode, on_step=on_step)
-    finally:
-        world.close()
-    return [frames[t] for t in sorted(frames)], modes, tuple(c.name for c in rig.cameras), scenario.marker_ids
+        steps = [int(t) for t in text.split(",")]
+    except ValueError:
+        steps = []
+    if not steps or min(steps) < 0:
+        raise argparse.ArgumentTypeError(f"--at takes comma-separated steps >= 0, e.g. 5,20,40; got {text!r}")
+    return steps
 
 
 def main() -> int:
@@ -55,17 +59,26 @@ def main() -> int:
     parser.add_argument("--scenario", default="prior-off")
     parser.add_argument("--policy", default="active")
     parser.add_argument("--run", type=int, default=0)
-    parser.add_argument("--at", help="comma-separated steps for the image strip (default: first sightings)")
+    parser.add_argument("--at", type=steps_list,
+                        help="comma-separated steps for the image strip (default: first sightings)")
     args = parser.parse_args()
+    try:
+        return extras(args)
+    except GazefgError as exc:
+        print(f"paper_bullet: error: {exc}", file=sys.stderr)
+        return 2
 
+
+def extras(args: argparse.Namespace) -> int:
+    """The detector table and the image strip of the study in ``args.out``."""
     results = load_results(args.out)
     rows = detector_table(results)
     if not rows:
         print(f"{args.out}: no detector statistics (not a bullet study?)", file=sys.stderr)
         return 2
-    print(" | ".join(DETECTOR_HEADERS.values()))
-    for row in rows:
-        print(" | ".join(f"{row[k]:.2f}" if isinstance(row[k], float) else str(row[k]) for k in DETECTOR_HEADERS))
+    cells = [[f"{row[k]:.2f}" if isinstance(row[k], float) else str(row[k]) for k in DETECTOR_HEADERS] for row in rows]
+    print_tables(f"{results.meta['config']['study']['name']}: detector", list(DETECTOR_HEADERS.values()), cells,
+                 width=200)
     written = write_detector_table(results, rows)
 
     config = load_config(args.config or results.meta["config_path"])
@@ -75,8 +88,7 @@ def main() -> int:
         print(f"{args.out}: the study has no run {args.run} of {args.scenario} with {args.policy}", file=sys.stderr)
         return 2
     spec = chosen[0]
-    steps_at = None if args.at is None else [int(t) for t in args.at.split(",")]
-    frames, modes, cameras, marker_ids = capture(config, spec, steps_at)
+    frames, modes, cameras, marker_ids = capture(config, spec, args.at)
     saved = results.runs.get((spec.scenario, spec.policy, spec.estimator, spec.run))
     if saved is not None and list(saved["observed_mode"]) != modes:
         print("warning: the re-run's modes differ from the saved run's (was the config changed?)", file=sys.stderr)

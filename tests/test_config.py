@@ -104,3 +104,98 @@ def test_cli_reports_one_line_and_exits_non_zero(tmp_path):
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1 and "config file not found" in missing.stderr
     unknown = run_cli("run", str(PAPER), "--scenario", "prior-of", "--out", str(tmp_path / "o"))
     assert unknown.returncode == 2 and "did you mean 'prior-off'" in unknown.stderr
+
+
+@pytest.mark.parametrize("text,where", [
+    ("[estimators.ekf]\ncontrol_cov = 0.1\n", r"estimators\.ekf\.control_cov: estimator 'ekf' takes 'control_cov' "
+                                              r"from \[motion\] control_var, not from its own table"),
+    ("[policies.active]\ndt = 2.0\n", r"policies\.active\.dt: policy 'active' takes 'dt' from \[study\] dt"),
+    ("[worlds.kinematic]\nrig = 1\n", r"worlds\.kinematic\.rig: world 'kinematic' takes 'rig' from \[rig\]"),
+])
+def test_a_key_set_elsewhere_says_where(tmp_path, text, where):
+    with pytest.raises(ConfigError, match=where) as caught:
+        load_config(write(tmp_path, text))
+    assert "did you mean" not in str(caught.value)
+
+
+def test_suggestions_come_only_from_the_config_keys(tmp_path):
+    # 'control_co' is close to the EKF's constructor argument control_cov, which is no config key
+    with pytest.raises(ConfigError, match=r"has no parameter 'control_co'; its config keys are none$"):
+        load_config(write(tmp_path, "[estimators.ekf]\ncontrol_co = 0.1\n"))
+    with pytest.raises(ConfigError, match=r"has no parameter 'sampels' \(did you mean 'samples'\?\)"):
+        load_config(write(tmp_path, "[policies.active]\nsampels = 3\n"))
+
+
+def test_every_context_name_has_a_source():
+    from gazefg.config import CONTEXT_SOURCES
+    from gazefg.estimators import ESTIMATORS
+    from gazefg.policy import POLICIES
+    from gazefg.sim import WORLDS
+
+    for registry in (ESTIMATORS, POLICIES, WORLDS):
+        assert set(registry.context) <= set(CONTEXT_SOURCES), registry.kind
+
+
+@pytest.mark.parametrize("line,key", [('policies = ["active", "fixed", "active"]', "policies"),
+                                      ('estimators = ["ekf", "ekf"]', "estimators")])
+def test_a_part_named_twice_is_an_error(tmp_path, line, key):
+    with pytest.raises(ConfigError, match=rf"c\.toml: study\.{key}: must name each part once \('\w+' is repeated\)"):
+        load_config(_with_study(tmp_path, line))
+
+
+def test_tuple_parameters_are_checked_item_by_item():
+    from gazefg.config import _coerce
+
+    assert _coerce([1, "a"], tuple[int, str], "k", "f.toml") == [1, "a"]
+    with pytest.raises(ConfigError, match=r"f\.toml: k\[0\]: must be int, got 'a'"):
+        _coerce(["a", 1], tuple[int, str], "k", "f.toml")
+    with pytest.raises(ConfigError, match=r"k: must have 2 entries \(tuple\[int, str\]\), got \[1\]"):
+        _coerce([1], tuple[int, str], "k", "f.toml")
+    assert _coerce([1, 2, 3], tuple[float, ...], "k", None) == [1.0, 2.0, 3.0]
+    with pytest.raises(ConfigError, match=r"k\[2\]: must be float"):
+        _coerce([1, 2, "x"], tuple[float, ...], "k", None)
+
+
+def test_a_fixed_tuple_in_a_part_table_needs_its_length(tmp_path):
+    # the bullet world's resolution is tuple[int, int]
+    text = ('[rig]\noffsets_m = [[0.0, 0.15], [0.0, 0.0], [0.0, -0.15]]\n'
+            '[worlds.bullet]\nresolution = [160, 120, 3]\n')
+    with pytest.raises(ConfigError, match=r"worlds\.bullet\.resolution: must have 2 entries \(tuple\[int, int\]\)"):
+        load_config(_bullet(tmp_path, text))
+
+
+def _bullet(tmp_path: Path, text: str) -> Path:
+    cfg = write(tmp_path, text)
+    cfg.write_text(cfg.read_text().replace("[study]\n", '[study]\nworld = "bullet"\n', 1))
+    return cfg
+
+
+@pytest.mark.parametrize("text,pattern", [
+    ("[estimators.smoother]\nlag = 0\n", r"c\.toml: estimators\.smoother\.lag: must be an integer >= 1"),
+    ('[policies.random]\n[policies.fixed]\nmode = "z"\n', r"c\.toml: policies\.fixed: unknown mode 'z'"),
+    ("[rig]\noffsets_m = [[0.0, 0.15], [0.0, 0.0], [0.0, -0.15]]\n[worlds.bullet]\nresolution = [8, 8]\n",
+     r"c\.toml: worlds\.bullet\.resolution: must be \[width, height\], two integers >= 16 px"),
+])
+def test_a_configured_part_the_study_does_not_use_is_still_checked(tmp_path, text, pattern):
+    # the study uses ekf, active and the kinematic world only
+    cfg = _with_study(tmp_path, 'policies = ["active"]')
+    cfg.write_text(cfg.read_text() + text)
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(cfg)
+
+
+def test_single_run_errors_name_the_option(paper_config):
+    from gazefg.config import single_run
+
+    with pytest.raises(ConfigError, match=r"^--policy: unknown policy 'nope'; registered: active, fixed, random$"):
+        single_run(paper_config, policy="nope")
+    with pytest.raises(ConfigError, match=r"^--estimator: unknown estimator 'ekff' \(did you mean 'ekf'\?\)"):
+        single_run(paper_config, estimator="ekff")
+    narrowed = single_run(paper_config, policy="random", steps=5)  # no scenario: the config's first
+    assert [s.name for s in narrowed.scenarios] == ["prior-off"] and narrowed.study.policies == ["random"]
+
+
+def test_cli_run_names_a_bad_seed(tmp_path):
+    result = run_cli("run", str(PAPER), "--seed", "-1", "--out", str(tmp_path / "o"))
+    assert result.returncode == 2 and result.stderr == "gazefg: error: --seed must be >= 0, got -1\n"
+    assert not (tmp_path / "o").exists()

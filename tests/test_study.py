@@ -57,6 +57,20 @@ def test_a_run_is_reproducible_and_matches_its_summary(paper_config):
     assert a.summary["first_seen_1"] == first
 
 
+def test_episode_hands_the_live_world_to_on_step_and_run_one_is_that_episode(paper_config):
+    from gazefg.study import episode, step_row
+
+    spec = plan_runs(paper_config, runs=1)[0]
+    calls = []
+    played = episode(paper_config, spec, lambda record, world: calls.append((record.t, world, world.truth().pose)))
+    assert [t for t, _, _ in calls] == [r.t for r in played.records] == list(range(paper_config.study.steps))
+    assert len({id(world) for _, world, _ in calls}) == 1
+    np.testing.assert_array_equal(calls[-1][2], played.truth.pose)  # the world was live at every step
+    strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("t_")} for r in rows]  # noqa: E731
+    rows = [step_row(paper_config.study.name, spec, r, played.rig.mode_names) for r in played.records]
+    assert strip(rows) == strip(run_one(paper_config, spec).steps)
+
+
 def test_process_pool_gives_the_same_results_as_in_process(paper_config, tmp_path):
     inline = small(paper_config, tmp_path / "a")
     pooled = run_study(paper_config, tmp_path / "b", runs=2, executor="process", jobs=2, progress=False)
@@ -173,26 +187,25 @@ def test_a_failing_run_is_named(paper_config, tmp_path, monkeypatch):
     import gazefg.study as study
     from gazefg.errors import EstimatorError
 
-    real = study.run_episode
-
     def broken(*args, **kwargs):
         raise EstimatorError("EKF of landmark 2 became non-finite")
 
     monkeypatch.setattr(study, "run_episode", broken)
     with pytest.raises(StudyError, match=r"run prior-off__active__ekf__000 \(seed \d+\) failed: EKF of landmark 2"):
         small(paper_config, tmp_path)
-    monkeypatch.setattr(study, "run_episode", real)
 
 
 def test_process_pool_hands_over_runs_finished_during_an_interruption():
+    from concurrent.futures import wait
+
     from gazefg.study import ProcessExecutor
 
     pool = ProcessExecutor(jobs=2)
     results = pool.imap(abs, [-1, -2, -3, -4])
     first = next(results)
-    import time
-
-    time.sleep(1.0)  # the other three finish meanwhile; the consumer "is interrupted" here
+    # the consumer "is interrupted" here, while the other three finish
+    assert len(pool._unseen) == 3
+    wait(pool._unseen, timeout=60)
     rest = sorted(pool.finished())
     pool.shutdown()
     assert sorted([first, *rest]) == [1, 2, 3, 4]
@@ -206,3 +219,65 @@ def test_bad_seeds_are_one_line_errors(paper_config, tmp_path):
     assert not (tmp_path / "study.json").exists()
     with pytest.raises(StudyError, match="seed must be >= 0"):
         RunSpec("prior-off", "active", "ekf", 0, -5)
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "gazefg.cli", *args], capture_output=True, text=True, cwd=ROOT)
+
+
+def test_an_out_that_cannot_hold_a_study_is_a_one_line_error(paper_config, tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("mine")
+    with pytest.raises(StudyError, match=r"--out .*a_file is a file, not a directory"):
+        small(paper_config, a_file)
+    with pytest.raises(StudyError, match=r"cannot write the study into --out .*a_file/sub: Not a directory"):
+        small(paper_config, a_file / "sub")
+    assert a_file.read_text() == "mine"
+    for command in (["study", str(PAPER), "--runs", "1", "--no-progress"], ["run", str(PAPER), "--steps", "2"]):
+        done = _cli(*command, "--out", str(a_file / "sub"))
+        assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+        assert "cannot write the study into --out" in done.stderr
+
+
+def test_an_unwritable_out_is_a_study_error(paper_config, tmp_path, monkeypatch):
+    import gazefg.study as study
+
+    def refuse(path, text):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(study, "write_atomic", refuse)  # as root, chmod would not stop the write
+    with pytest.raises(StudyError, match=r"cannot write the study into --out .*: Permission denied \(.*study\.json\)"):
+        small(paper_config, tmp_path / "out")
+
+
+@pytest.mark.parametrize("text", ['{"config": {', "[]", "\xff\xfe"])
+def test_a_corrupt_study_json_is_named_and_the_runs_are_kept(paper_config, tmp_path, text):
+    from gazefg.study import assemble
+
+    run_study(paper_config, tmp_path, runs=1, executor="inline", progress=False)
+    (tmp_path / "study.json").write_bytes(text.encode("latin-1"))
+    before = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in (tmp_path / "runs").iterdir()}
+    assert len(before) == 2 * 4
+    pattern = r"study\.json: (cannot read the study's config and run plan|not a gazefg study file)"
+    for read in (lambda: load_results(tmp_path), lambda: assemble(tmp_path),
+                 lambda: run_study(paper_config, tmp_path, runs=1, executor="inline", progress=False, resume=True)):
+        with pytest.raises(StudyError, match=pattern):
+            read()
+    assert {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in (tmp_path / "runs").iterdir()} == before
+    for command in (["plot", str(tmp_path)], ["study", str(PAPER), "--out", str(tmp_path), "--resume"]):
+        done = _cli(*command)
+        assert done.returncode == 2 and done.stderr.count("\n") == 1 and "study.json: " in done.stderr, done.stderr
+
+
+def test_cli_study_reports_an_interruption_on_stderr(tmp_path, monkeypatch, capsys):
+    import gazefg.study as study
+    from gazefg.cli import main
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(study, "run_study", interrupted)
+    assert main(["study", str(PAPER), "--out", str(tmp_path / "out")]) == 130
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.startswith("gazefg: interrupted; finished runs are kept in ") and "--resume" in captured.err
