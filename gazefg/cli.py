@@ -45,10 +45,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args._run(args) or 0)
-    except GazefgError as exc:
+    except (GazefgError, OSError) as exc:  # OSError: a file the command reads or writes (disk full, permissions)
         if os.environ.get("GAZEFG_DEBUG"):
             raise
-        print(f"gazefg: error: {exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if isinstance(exc, OSError) and exc.filename else ""
+        what = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        print(f"gazefg: error: {where}{what}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("gazefg: interrupted", file=sys.stderr)

@@ -293,7 +293,11 @@ def assemble(out: str | Path) -> list[dict[str, Any]]:
     for spec in (RunSpec(**s) for s in meta["plan"]):
         if spec.key not in done:
             continue
-        summaries.append(json.loads((out / RUNS_DIR / f"{spec.key}.json").read_text()))
+        file = out / RUNS_DIR / f"{spec.key}.json"
+        try:
+            summaries.append(json.loads(file.read_text()))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise StudyError(f"{file}: a damaged run result ({exc}); delete it and rerun with --resume") from None
         steps.extend(read_csv(out / RUNS_DIR / f"{spec.key}.steps.csv"))  # re-written: columns may differ
     write_atomic(out / "summary.csv", csv_text(summaries) if summaries else "")
     write_atomic(out / "steps.csv", csv_text(steps) if steps else "")

@@ -281,3 +281,28 @@ def test_cli_study_reports_an_interruption_on_stderr(tmp_path, monkeypatch, caps
     captured = capsys.readouterr()
     assert captured.out == ""
     assert captured.err.startswith("gazefg: interrupted; finished runs are kept in ") and "--resume" in captured.err
+
+
+def test_a_damaged_run_result_is_named_with_what_to_do(paper_config, tmp_path):
+    from gazefg.study import assemble
+
+    run_study(paper_config, tmp_path, runs=1, executor="inline", progress=False)
+    damaged = sorted((tmp_path / "runs").glob("*.json"))[0]
+    damaged.write_text('{"scenario": ')
+    with pytest.raises(StudyError, match=rf"{damaged.name}: a damaged run result .*delete it and rerun with --resume"):
+        assemble(tmp_path)
+
+
+def test_a_file_the_cli_cannot_write_is_one_line_naming_it(paper_config, tmp_path, monkeypatch, capsys):
+    import gazefg.report as report
+    from gazefg.cli import main
+
+    run_study(paper_config, tmp_path, runs=1, executor="inline", progress=False)
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied", str(tmp_path / "tables" / "summary.md"))
+
+    monkeypatch.setattr(report, "write_tables", refuse)  # as root, chmod would not stop the write
+    assert main(["plot", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"gazefg: error: {tmp_path / 'tables' / 'summary.md'}: Permission denied\n"
