@@ -6,7 +6,8 @@ Channels (Foxglove well-known schemas where one fits, JSON otherwise):
 - ``/odom`` — ``foxglove.PoseInFrame`` in ``odom``: the base's own odometry (its ``odom`` topic) at
   the step, where the world reports one (``odom_x_m``, ``odom_y_m``, ``odom_theta_rad``).
 - ``/dead_reckoning`` — ``foxglove.PoseInFrame`` in ``odom``: the pose the loop dead-reckons from the
-  per-step (v, ω) the estimator predicted with (the chord model: a straight step, then the turn).
+  per-step (v, ω) the estimator predicted with (the motion model: a straight step along the heading,
+  then the turn; on a curve it misses ``/odom`` by the arc's sideways offset, which the model cannot make).
 - ``/tf`` — ``foxglove.FrameTransform`` odom → base_link, from ``/odom`` where there is one, else
   from ``/dead_reckoning``.
 - ``/belief`` — ``foxglove.SceneUpdate``: one flat cylinder per landmark, its 2σ covariance ellipse,

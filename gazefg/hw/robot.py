@@ -12,7 +12,8 @@ One step (period ``dt``, started at the previous period's end):
    stale) and report it; else send the base command as a lease that ends at the next step's deadline
    (late next step → the base's watchdog stops it). Send the next pan goals, wait out the period,
    and return the odometry measured over the period as the (v, ω) held for ``dt`` that the
-   estimator's ``predict`` takes.
+   estimator's ``predict`` takes — the motion model's inverse, :func:`gazefg.models.control_between`,
+   as the pybullet world's encoder odometry uses it.
 
 Faults: a camera without a frame gives no observations for that step and is flagged; after
 ``max_camera_failures`` consecutive misses of one camera the run stops. An odometry gap (rosbridge
@@ -26,7 +27,6 @@ closes every device, whatever happened.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -35,13 +35,13 @@ from typing import Protocol
 import numpy as np
 
 from ..errors import DeviceError
-from ..models import wrap_angle
+from ..models import control_between
 from ..rig import Rig
 from ..types import Control, Observation
 from ..world import Truth
 from .devices import UNDELIVERED, Base, Cameras, Frame, OdomSample, PanServos
 
-__all__ = ["RobotWorld", "Detected", "Detector", "FaultReporter", "odometry_control"]
+__all__ = ["RobotWorld", "Detected", "Detector", "FaultReporter"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,19 +77,6 @@ FaultReporter = Callable[[str, str, bool], None]
 #: A pan whose reading after the grab differs by more than this from the one before it moved during
 #: the exposure, rad (about one servo unit).
 _MOVED_RAD = float(np.deg2rad(0.1))
-
-
-def odometry_control(start: Sequence[float], end: Sequence[float], dt: float) -> Control:
-    """The (v, ω) held for ``dt`` that moves odometry pose ``start`` to ``end`` (x, y, θ; m, rad).
-
-    The motion model moves forward along the old heading and then turns; a real base drives an arc.
-    ``v·dt`` is the chord length (signed by whether it went forwards), ``ω·dt`` the heading change.
-    """
-    dx, dy = end[0] - start[0], end[1] - start[1]
-    c, s = math.cos(start[2]), math.sin(start[2])
-    forward = c * dx + s * dy
-    distance = math.copysign(math.hypot(dx, dy), forward)
-    return Control(distance / dt, float(wrap_angle(end[2] - start[2])) / dt)
 
 
 class RobotWorld:
@@ -203,7 +190,7 @@ class RobotWorld:
                                    "stops it") + "; waiting for the link")
             sample = self._fresh_odometry(since=self._odom_ref)
             period_end = time.monotonic()  # the gap took time: the next period starts now
-        odometry = odometry_control(self._odom_ref.pose, sample.pose, self.dt)
+        odometry = control_between(self._odom_ref.pose, sample.pose, self.dt)
         self._odom_ref = sample
         self._step_start = period_end
         self.t += 1

@@ -10,8 +10,6 @@ import pytest
 
 from gazefg.errors import DeviceError
 from gazefg.hw.devices import Frame
-from gazefg.hw.robot import odometry_control
-from gazefg.models import pose_step
 from gazefg.types import Control
 
 pytestmark = pytest.mark.timeout(60)
@@ -107,19 +105,6 @@ def test_no_rosbridge_is_one_clear_error():
         port = s.getsockname()[1]
     with pytest.raises(DeviceError, match=rf"no rosbridge answering at ws://127.0.0.1:{port} within 0.5 s"):
         RosbridgeBase("127.0.0.1", port, connect_timeout_s=0.5)
-
-
-@pytest.mark.parametrize("v, omega", [(0.2, 0.0), (0.1, 0.3), (0.15, -0.5)])
-def test_odometry_control_reproduces_the_displacement(v, omega):
-    # An arc driven at (v, ω) for 1 s: the returned control moves the chord length and turns ω·dt.
-    start = np.array([1.0, -2.0, 0.7])
-    pose = start.copy()
-    for _ in range(100):
-        pose = pose_step(pose, v, omega, 0.01)
-    u = odometry_control(start, pose, 1.0)
-    assert u.omega == pytest.approx(omega, abs=1e-9)
-    chord = 2 * v / omega * np.sin(omega / 2) if omega else v
-    assert u.v == pytest.approx(chord, rel=1e-3)
 
 
 def test_three_simulated_genicam_cameras_grab_together_never_an_old_queued_frame():
