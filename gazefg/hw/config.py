@@ -1,19 +1,24 @@
 """The robot config: one TOML file that names every device, calibration and mission parameter.
 
 Validated completely before anything is opened or moves: a missing device section or field, a
-duplicated servo id, an unknown landmark id in the mission, an unknown key — each is a
-:class:`~gazefg.errors.ConfigError` naming the file and the key. See README "Running on the robot"
+duplicated servo id, an unknown landmark id in the mission, an unknown key, a value of the wrong type
+— each is a :class:`~gazefg.errors.ConfigError` naming the file and the key. ``[noise]``,
+``[navigator]`` and ``[modes_deg]`` hold what a study config's ``[motion]``/``[rig]``,
+``[navigation]`` and ``[rig] gaze_deg`` hold, and are read by the same typed loader
+(:mod:`gazefg.config`), with the same checks. See README "Running on the robot"
 for a full example; ``gazefg robot --example`` prints one.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..config import MotionConfig, NavigationConfig, RigConfig, _coerce, _section
 from ..errors import ConfigError
 from ..files import read_toml
 from ..registry import did_you_mean
@@ -28,6 +33,23 @@ VIKY = "viky"
 #: "emulated": frames from an in-process emulator that the caller opens and passes to
 #: :func:`gazefg.hw.run.run_robot` (tests, benchmarks); the command line cannot open it.
 _CAMERA_BACKENDS = ("genicam", "opencv", "replay", "emulated")
+
+
+def _shared(section: type, name: str):
+    """The field ``name`` of a study-config section (its default and its check), for a robot-config
+    section that holds the same value."""
+    f = next(f for f in dataclasses.fields(section) if f.name == name)
+    return field(default=f.default, default_factory=f.default_factory, metadata=f.metadata)
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """``[noise]``: the noise the estimator assumes — the control noise Q = diag(σv², σω²) as a study
+    config's ``[motion]``, the sensors' as its ``[rig]`` (read by :mod:`gazefg.config`'s loader)."""
+
+    control_var: list[float] = _shared(MotionConfig, "control_var")
+    stereo_var: list[float] = _shared(RigConfig, "stereo_var")
+    bearing_var: float = _shared(RigConfig, "bearing_var")
 
 
 class _Table:
@@ -211,7 +233,9 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
     seed = top.get("seed", int, 0)
 
     modes_table = top.table("modes_deg", required=False)
-    modes = {m: tuple(g) for m, g in (modes_table.data if modes_table else PAPER_MODES_DEG).items()}
+    modes_deg = (_coerce(modes_table.data, dict[str, list[float]], "modes_deg", file) if modes_table
+                 else PAPER_MODES_DEG)
+    modes = {m: tuple(g) for m, g in modes_deg.items()}
     initial_mode = top.get("initial_mode", str, "a")
     if initial_mode not in modes:
         raise top.error("initial_mode", f"unknown mode {initial_mode!r}{did_you_mean(initial_mode, modes)}")
@@ -244,7 +268,8 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
             servo_id=t.get("servo_id", int, check=lambda v: 0 <= v <= 252, what="a Dynamixel id 0..252"),
             pan_offset_rad=float(np.deg2rad(t.number("pan_offset_deg", 0.0))),
             mount_m=(float(mount[0]), float(mount[1])),
-            fov_rad=float(np.deg2rad(t.number("fov_deg", 50.0, positive=True))),
+            fov_rad=float(np.deg2rad(t.get("fov_deg", (int, float), 50.0, lambda v: 0 < v <= 360,
+                                            "a number in (0, 360], degrees"))),
             range_m=t.number("range_m", 4.0, positive=True),
             intrinsics=intr,
         ))
@@ -322,14 +347,9 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
         return params
 
     estimator, policy = part("estimator", "ekf"), part("policy", "active")
-    nav_table = top.table("navigator", required=False)
-    navigator = dict(nav_table.data) if nav_table else {}
-    noise = _Table(data.get("noise", {}), file, "noise")
-    top.used.add("noise")
-    control_var = noise.get("control_var", list, [0.01, 0.01], lambda v: len(v) == 2, "[σv², σω²]")
-    stereo_var = noise.get("stereo_var", list, [0.01, 0.02], lambda v: len(v) == 2, "[σx², σy²], m²")
-    bearing_var = noise.number("bearing_var", 0.05, positive=True)
-    noise.rest()
+    top.used.update(("navigator", "noise"))
+    navigator = dataclasses.asdict(_section(NavigationConfig, data.get("navigator", {}), file, "navigator"))
+    noise = _section(NoiseConfig, data.get("noise", {}), file, "noise")
     perception = _perception(top.table("perception", required=False) or _Table({}, file, "perception"), scenario)
     log_table = top.table("log", required=False)
     log = dict(log_table.data) if log_table else {}
@@ -344,8 +364,8 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
         cameras=tuple(cameras), modes_deg=modes, camera_backend=backend, camera_options=camera_options,
         camera_timeout_s=camera_timeout, max_camera_failures=max_failures, servos=servos, base=base,
         odom_timeout_s=odom_timeout, reconnect_timeout_s=reconnect_timeout, deadline_s=deadline,
-        estimator=estimator, policy=policy, navigator=navigator, control_cov=np.diag(control_var),
-        stereo_cov=np.diag(stereo_var), bearing_var=bearing_var, perception=perception, log=log,
+        estimator=estimator, policy=policy, navigator=navigator, control_cov=np.diag(noise.control_var),
+        stereo_cov=np.diag(noise.stereo_var), bearing_var=noise.bearing_var, perception=perception, log=log,
     )
 
 

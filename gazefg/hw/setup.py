@@ -3,7 +3,6 @@ detector, the devices — opened in order and closed again if a later one fails 
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass
@@ -16,7 +15,6 @@ from ..estimators import ESTIMATORS, make_estimator
 from ..navigation import Navigator
 from ..perception import MarkerDetector
 from ..policy import POLICIES, Policy, make_policy
-from ..registry import did_you_mean
 from ..rig import Rig
 from .config import VIKY, RobotConfig
 from .detection import CameraImaging, MarkerPerception
@@ -44,19 +42,18 @@ def build_mission(config: RobotConfig) -> Mission:
     est_name = est.pop("name")
     pol = dict(config.policy)
     pol_name = pol.pop("name")
+    means, covs = config.scenario.robot_frame_prior()
     try:
         ESTIMATORS.check_params(est_name, est)
-        POLICIES.check_params(pol_name, pol)
+        belief = make_estimator(est_name, means, covs, control_cov=config.control_cov, **est)
     except ConfigError as exc:
-        raise ConfigError(str(exc), file=config.file) from None
-    allowed = set(inspect.signature(Navigator).parameters) - {"n_landmarks", "dt"}
-    for key in config.navigator:
-        if key not in allowed:
-            raise ConfigError(f"unknown key{did_you_mean(key, allowed)}; allowed: {', '.join(sorted(allowed))}",
-                              file=config.file, key=f"navigator.{key}")
-    means, covs = config.scenario.robot_frame_prior()
-    belief = make_estimator(est_name, means, covs, control_cov=config.control_cov, **est)
-    policy = make_policy(pol_name, rig, dt=config.dt, **pol)
+        raise exc.within(config.file, "estimator") from None
+    try:
+        POLICIES.check_params(pol_name, pol)
+        policy = make_policy(pol_name, rig, dt=config.dt, **pol)
+    except ConfigError as exc:
+        raise exc.within(config.file, "policy") from None
+    # [navigator] was checked against the navigator's keys when the config was read
     navigator = Navigator(config.scenario.n_landmarks, dt=config.dt, **config.navigator)
     return Mission(rig, belief, policy, navigator)
 

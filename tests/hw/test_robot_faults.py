@@ -176,6 +176,20 @@ def test_gaze_outside_the_servo_range_is_clamped_and_reported_once(tmp_path, ser
      r"cameras.backend: 'emulated' needs the cameras passed in by the program that runs the device emulators"),
     (lambda t: t.replace('backend = "opencv"', 'backend = "genicam"'),  # never the simulated producer by default
      r"cameras.cti: is missing \(the GenTL producer \(.cti\) of the cameras, .*; \"viky\" for the genicam wheel's"),
+    # typed like a study config's sections (gazefg.config's loader): one line naming file and key, no traceback
+    (lambda t: t.replace("[navigator]", '[noise]\ncontrol_var = ["a", 1]\n[navigator]'),
+     r"robot.toml: noise.control_var\[0\]: must be float, got 'a'$"),
+    (lambda t: t.replace("[navigator]", '[noise]\nstereo_var = [-0.01, 0.02]\n[navigator]'),
+     r"robot.toml: noise.stereo_var: variances must be > 0, got \[-0.01, 0.02\]$"),
+    (lambda t: t.replace("[navigator]", '[modes_deg]\na = [0, "x", 0]\n[navigator]'),
+     r"robot.toml: modes_deg.a\[1\]: must be float, got 'x'$"),
+    (lambda t: t.replace("speed = 0.2", 'speed = "fast"'), r"robot.toml: navigator.speed: must be float, got 'fast'$"),
+    (lambda t: t.replace("speed = 0.2", "sped = 0.2"),
+     r"robot.toml: navigator.sped: unknown key \(did you mean 'speed'\?\); allowed: speed, switch_radius"),
+    (lambda t: t.replace("servo_id = 1", "servo_id = 1\nfov_deg = 400"),
+     r"robot.toml: camera\[1\].fov_deg: must be a number in \(0, 360\], degrees, got 400$"),
+    (lambda t: t.replace("[navigator]", "[estimator]\nbogus = 1\n[navigator]"),
+     r"robot.toml: estimator.bogus: estimator 'ekf' has no parameter 'bogus'"),
 ])
 def test_a_bad_config_is_rejected_before_anything_moves(tmp_path, servo_bus, rosbridge, capsys, change, message):
     config = write_config(tmp_path, servo_bus, rosbridge)
