@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from ..errors import ConfigError, DeviceError
+from ..files import write_atomic
 from .config import RobotConfig
 from .devices import Cameras, PanReading, PanServos
 from .dynamixel import UNIT_RAD
@@ -143,16 +144,22 @@ def calibrate_intrinsics(images: Sequence[np.ndarray], board: tuple[int, int], s
             "width": int(size[0]), "height": int(size[1])}, float(rms)
 
 
+#: A table header line, ``[name]`` or ``[[name]]``, possibly followed by a comment.
+_HEADER = re.compile(r"^\s*\[\[?\s*[\w.\"' -]+?\s*\]\]?\s*(#.*)?$")
+_CAMERA_HEADER = re.compile(r"^\s*\[\[\s*camera\s*\]\]\s*(#.*)?$")
+
+
 def set_camera_key(path: str | Path, camera: int, key: str, value_toml: str) -> None:
     """Set ``key = value_toml`` in the ``camera``-th (0-based) ``[[camera]]`` table of a TOML file,
-    keeping everything else (comments, order) as it is."""
+    keeping everything else (comments, order) as it is. The file is replaced atomically: an
+    interrupted write leaves the old file whole."""
     path = Path(path)
     lines = path.read_text().splitlines(keepends=True)
-    headers = [k for k, line in enumerate(lines) if line.strip() == "[[camera]]"]
+    headers = [k for k, line in enumerate(lines) if _CAMERA_HEADER.match(line)]
     if camera >= len(headers):
         raise ConfigError(f"has {len(headers)} [[camera]] tables, no camera {camera + 1}", file=str(path))
     start = headers[camera] + 1
-    end = next((k for k in range(start, len(lines)) if lines[k].lstrip().startswith("[")), len(lines))
+    end = next((k for k in range(start, len(lines)) if _HEADER.match(lines[k])), len(lines))
     pattern = re.compile(rf"^\s*{re.escape(key)}\s*=")
     new = f"{key} = {value_toml}\n"
     for k in range(start, end):
@@ -160,5 +167,7 @@ def set_camera_key(path: str | Path, camera: int, key: str, value_toml: str) -> 
             lines[k] = new
             break
     else:
+        if not lines[start - 1].endswith("\n"):  # the header is the file's last line
+            lines[start - 1] += "\n"
         lines.insert(start, new)
-    path.write_text("".join(lines))
+    write_atomic(path, "".join(lines))

@@ -4,6 +4,7 @@ intrinsics (views rendered with a known camera matrix), and writing results into
 from __future__ import annotations
 
 import math
+import os
 
 import cv2
 import numpy as np
@@ -139,3 +140,28 @@ def test_calibration_results_are_written_into_the_right_camera_table(tmp_path, s
     assert [round(math.degrees(c.pan_offset_rad), 3) for c in loaded.cameras] == [0.0, -1.25, 0.0]
     assert loaded.cameras[2].intrinsics == {"fx": 510.0, "fy": 511.0, "cx": 320.0, "cy": 240.0, "dist": [0.1]}
     assert config.read_text().count("pan_offset_deg") == 1
+
+
+def test_camera_headers_with_comments_are_counted_and_the_file_is_replaced_whole(tmp_path, servo_bus, rosbridge):
+    from gazefg.hw.config import load_robot_config
+
+    from .conftest import write_config
+
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    text = config.read_text()
+    for name, header in (("left", "[[camera]]  # left"), ("middle", "[[ camera ]] # the middle one"),
+                         ("right", "[[camera]]\t# right")):
+        text = text.replace(f'[[camera]]\nname = "{name}"', f'{header}\nname = "{name}"')
+    config.write_text(text)
+    with open(config) as before:
+        set_camera_key(config, 1, "pan_offset_deg", "2.5")
+        # written next to it and renamed over it (an interrupted write leaves the old file whole), not
+        # rewritten in place: a reader that opened the old file still reads all of it
+        assert os.fstat(before.fileno()).st_ino != config.stat().st_ino and before.read() == text
+    assert sorted(p.name for p in tmp_path.glob("robot.toml*")) == ["robot.toml"]
+    set_camera_key(config, 2, "pan_offset_deg", "-1.0")
+    loaded = load_robot_config(config)
+    assert [round(math.degrees(c.pan_offset_rad), 3) for c in loaded.cameras] == [0.0, 2.5, -1.0]
+    assert "[[ camera ]] # the middle one\npan_offset_deg = 2.5\n" in config.read_text()
+    with pytest.raises(ConfigError, match=r"robot.toml: has 3 \[\[camera\]\] tables, no camera 4"):
+        set_camera_key(config, 3, "pan_offset_deg", "0.0")
