@@ -2,7 +2,8 @@
 
 Each grab reads the true state the other emulators hold — the base's pose from the fake rosbridge,
 each pan servo's actual shaft angle from the Dynamixel bus minus the servo's true zero offset — puts
-the pybullet robot there (:meth:`BulletWorld.teleport`) and renders its three cameras. So the whole
+the pybullet robot there and renders its three cameras (:meth:`BulletWorld.render`: the images only,
+without the world's own marker detection). So the whole
 stack runs closed loop without anything patched: frames → detection → EKF → decision → servo
 commands over the pty → base commands over the websocket → the emulated robot moves → next frames.
 
@@ -18,6 +19,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from ...perception import Intrinsics
 from ...scenario import Scenario
 from ...sim.bullet import BulletWorld, robot_rig
 from ..devices import Frame
@@ -27,12 +29,20 @@ from .rosbridge import FakeRosbridge
 __all__ = ["BulletCameras", "bullet_intrinsics"]
 
 
-def bullet_intrinsics(width: int, height: int, hfov_deg: float = 50.0) -> dict:
-    """The intrinsics of the world's rendered images, as a robot config's ``intrinsics`` table: square
-    pixels, no distortion, TinyRenderer's principal point (W/2, H/2 − 1) (see notes/pybullet.md)."""
-    fx = 0.5 * width / np.tan(np.radians(hfov_deg) / 2)
-    return {"fx": float(fx), "fy": float(fx), "cx": width / 2.0, "cy": height / 2.0 - 1.0, "dist": [],
-            "width": int(width), "height": int(height)}
+def bullet_intrinsics(width: int, height: int, fov_rad: float | None = None) -> dict:
+    """The intrinsics of the world's rendered images, as a robot config's ``intrinsics`` table: the
+    pinhole model the pybullet world builds its cameras with (:meth:`Intrinsics.from_hfov`, square
+    pixels, TinyRenderer's principal point (W/2, H/2 − 1), see notes/pybullet.md), no distortion.
+
+    Args:
+        fov_rad: the cameras' horizontal angle of view, rad (default: :func:`robot_rig`'s, which
+            :class:`BulletCameras` renders with).
+    """
+    if fov_rad is None:
+        fov_rad = robot_rig().cameras[0].fov_rad
+    k = Intrinsics.from_hfov(width, height, fov_rad, cx=width / 2.0, cy=height / 2.0 - 1.0)
+    return {"fx": float(k.fx), "fy": float(k.fy), "cx": float(k.cx), "cy": float(k.cy), "dist": [],
+            "width": int(k.width), "height": int(k.height)}
 
 
 class BulletCameras:
@@ -45,8 +55,9 @@ class BulletCameras:
         true_offsets_rad: each servo's true shaft angle at zero gaze, rad (what ``calibrate-pan``
             should find; the robot config's ``pan_offset_deg`` may differ).
         names: camera names, rig order.
-        **world: options of :class:`~gazefg.sim.bullet.BulletWorld` (``resolution``, ``hfov_deg``,
-            ``baseline_m``, ``marker``, ``marker_size_m``, ``distractors``, ``blur_sigma_px``, …).
+        **world: options of :class:`~gazefg.sim.bullet.BulletWorld` (``resolution``, ``marker``,
+            ``marker_size_m``, ``distractors``, ``blur_sigma_px``, …); its cameras are
+            :func:`~gazefg.sim.bullet.robot_rig`'s (50° angle of view, 0.15 m baseline).
 
     Attributes:
         poses: the true pose (x, y, θ) rendered at each grab, world frame, m and rad.
@@ -71,14 +82,13 @@ class BulletCameras:
         timeout is a real camera's concern, and a slow render is the host's, not the robot's)."""
         pose = self._base.true_pose()
         gaze = self._bus.angles_rad(self._ids) - self._offsets
-        self._world.teleport(pose, gaze)
-        self._world.observe(gaze)
+        images = self._world.render(pose, gaze)  # the images only: detection is the robot's job
         stamp = time.time()
         self._sequence += 1
         self.poses.append(pose)
         self.gazes_rad.append(gaze)
         return [Frame(k, cv2.cvtColor(image, cv2.COLOR_RGB2BGR), self._sequence, stamp)
-                for k, image in enumerate(self._world.last_frame.images)]
+                for k, image in enumerate(images)]
 
     def close(self) -> None:
         self._world.close()
