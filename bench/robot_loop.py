@@ -109,9 +109,7 @@ def render(size: int, steps: int, dt: float) -> tuple[list[list[np.ndarray]], li
     try:
         for k in range(steps):
             pose = np.array([SPEED * dt * k, 0.0, 0.0])
-            world.teleport(pose, np.zeros(3))
-            world.observe(np.zeros(3))
-            sets.append([cv2.cvtColor(image, cv2.COLOR_RGB2BGR) for image in world.last_frame.images])
+            sets.append([cv2.cvtColor(image, cv2.COLOR_RGB2BGR) for image in world.render(pose, np.zeros(3))])
             poses.append(pose)
     finally:
         world.close()

@@ -29,9 +29,7 @@ PANS = np.radians([8.0, 3.0, -4.0])
 def _render(width: int, height: int) -> list[np.ndarray]:
     world = BulletWorld(SCENARIO, robot_rig(), resolution=[width, height], distractors=0)
     try:
-        world.teleport(POSE, PANS)
-        world.observe(PANS)
-        return [cv2.cvtColor(image, cv2.COLOR_RGB2BGR) for image in world.last_frame.images]
+        return [cv2.cvtColor(image, cv2.COLOR_RGB2BGR) for image in world.render(POSE, PANS)]
     finally:
         world.close()
 
