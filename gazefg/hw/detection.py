@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -69,7 +69,13 @@ class CameraImaging:
         self.dist = np.asarray(intrinsics.get("dist") or [], dtype=float)
         self.calibrated_size = (intrinsics["width"], intrinsics["height"]) if "width" in intrinsics else None
         self.detect_width_px = detect_width_px
+        # The calibration as the pipeline's camera model, in frame pixels. Directions need only fx and cx;
+        # without a calibrated size, the size is the one centred on the principal point.
+        size = self.calibrated_size or (max(1, math.ceil(2 * self.cx + 1)), max(1, math.ceil(2 * self.cy + 1)))
+        self.intrinsics = Intrinsics(int(size[0]), int(size[1]), self.fx, self.fy, self.cx, self.cy)
+        # Per frame size (W, H): the undistortion maps, and the detection image's size, scale and intrinsics.
         self._maps: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._scaled: dict[tuple[int, int], tuple[tuple[int, int], tuple[float, float], Intrinsics]] = {}
 
     def prepare(self, image: np.ndarray) -> _Prepared:
         """The detection image of a frame (grey (H, W) or BGR (H, W, 3) uint8)."""
@@ -81,14 +87,23 @@ class CameraImaging:
         grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         if np.any(self.dist):
             grey = cv2.remap(grey, *self._undistort_maps(width, height), cv2.INTER_LINEAR)
-        sx = sy = 1.0
-        if self.detect_width_px is not None and width > self.detect_width_px:
-            size = (self.detect_width_px, max(1, round(height * self.detect_width_px / width)))
+        size, scale, intrinsics = self._detection_geometry(width, height)
+        if size != (width, height):
             grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)  # area: no aliasing of the modules
-            sx, sy = size[0] / width, size[1] / height
-        intrinsics = Intrinsics(grey.shape[1], grey.shape[0], self.fx * sx, self.fy * sy,
-                                (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5)
-        return _Prepared(grey, intrinsics, (sx, sy))
+        return _Prepared(grey, intrinsics, scale)
+
+    def _detection_geometry(self, width: int, height: int) -> tuple[tuple[int, int], tuple[float, float], Intrinsics]:
+        """The detection image of a ``width``×``height`` frame: its size, the scale (sx, sy) from frame
+        pixels to it, and its intrinsics (computed once per frame size)."""
+        if (width, height) not in self._scaled:
+            size, sx, sy = (width, height), 1.0, 1.0
+            if self.detect_width_px is not None and width > self.detect_width_px:
+                size = (self.detect_width_px, max(1, round(height * self.detect_width_px / width)))
+                sx, sy = size[0] / width, size[1] / height
+            intrinsics = Intrinsics(size[0], size[1], self.fx * sx, self.fy * sy,
+                                    (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5)
+            self._scaled[(width, height)] = (size, (sx, sy), intrinsics)
+        return self._scaled[(width, height)]
 
     def _undistort_maps(self, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
         if (width, height) not in self._maps:
@@ -111,6 +126,10 @@ class MarkerPerception:
         bearing_sigma_rad: one camera's bearing noise, rad, as the observations declare it.
         marker_size_m: side of the printed code (without quiet zone), m; when given, each logged
             detection carries the range its apparent size implies (a check on the triangulation).
+
+    Attributes:
+        perception: the pipeline, built once: its cameras are the calibrated ones at their mounts, in
+            rig order; it turns each step's bearings (NaN for a camera without a frame) into observations.
     """
 
     def __init__(self, cameras: Sequence[CameraImaging], mounts_m: Sequence[Sequence[float]],
@@ -120,42 +139,53 @@ class MarkerPerception:
         self.mounts_m = [tuple(float(v) for v in m) for m in mounts_m]
         self.detector, self.marker_ids = detector, tuple(marker_ids)
         self.bearing_sigma_rad, self.marker_size_m = float(bearing_sigma_rad), marker_size_m
+        self.perception = Perception([PanCamera(c.intrinsics, m) for c, m in zip(self.cameras, self.mounts_m)],
+                                     detector, self.marker_ids, self.bearing_sigma_rad)
 
     def __call__(self, frames: Sequence[Frame | None], pans_rad: np.ndarray) -> Detected:
-        # An empty image (a broken transfer) is no frame either, but one worth reporting.
-        errors = {self.cameras[k].name: "the frame is empty" for k, f in enumerate(frames)
-                  if f is not None and not f.image.size}
-        present = [k for k, frame in enumerate(frames) if frame is not None and frame.image.size]
-        if not present:
-            return Detected([], errors=errors)
-        prepared = [self.cameras[k].prepare(frames[k].image) for k in present]
-        perception = Perception([PanCamera(p.intrinsics, self.mounts_m[k]) for k, p in zip(present, prepared)],
-                                self.detector, self.marker_ids, self.bearing_sigma_rad)
-        result = perception.process([p.image for p in prepared], np.asarray(pans_rad, dtype=float)[present])
-        # Observations name cameras by their index among those that delivered: back to rig indices.
-        observations = [replace(o, cameras=tuple(present[c] for c in o.cameras)) for o in result.observations]
-        markers, counts = [], {}
-        for i, (k, p, report) in enumerate(zip(present, prepared, result.reports)):
-            name = self.cameras[k].name
+        pans_rad = np.asarray(pans_rad, dtype=float)
+        perception = self.perception
+        # A camera without a frame has no bearings (NaN): the pipeline's rule runs on those that delivered,
+        # and the observations keep rig indices.
+        bearings = np.full((len(perception.landmark_of), len(self.cameras)), np.nan)
+        markers, counts, errors = [], {}, {}
+        for k, frame in enumerate(frames):
+            imaging = self.cameras[k]
+            if frame is None:
+                continue
+            if not frame.image.size:  # a broken transfer: no frame either, but one worth reporting
+                errors[imaging.name] = "the frame is empty"
+                continue
+            prepared = imaging.prepare(frame.image)
+            report = self.detector.detect(prepared.image)
             for det in report.detections:
-                j = perception.landmark_of[det.marker_id]
-                markers.append(self._record(self.cameras[k], det, p, j, float(result.bearings[j, i])))
+                j = perception.landmark_of.get(det.marker_id)
+                if j is None:  # the detector's own id set may be wider than the mission's
+                    continue
+                # In frame pixels, with the calibrated camera: the same direction as in the detection image
+                # with its scaled intrinsics (the downscale is affine in u, and so is the camera's model).
+                corners = prepared.to_frame(det.corners)
+                centre = quad_centre(corners)
+                bearings[j, k] = perception.cameras[k].bearing(centre[0], pans_rad[k])
+                markers.append(self._record(imaging, det, corners, centre, j, float(bearings[j, k])))
             noted = {"decode_failures": report.decode_failures, "unknown": list(report.unknown),
                      "rejected": report.rejected}
             if any(noted.values()):
-                counts[name] = noted
+                counts[imaging.name] = noted
             if report.errors:
-                errors[name] = "; ".join(report.errors)
-        if result.stereo_rejected:
-            counts["stereo_rejected"] = result.stereo_rejected
+                errors[imaging.name] = "; ".join(report.errors)
+        observations, rejected = perception.observations(bearings)
+        if rejected:
+            counts["stereo_rejected"] = rejected
         return Detected(observations, markers, counts, errors)
 
-    def _record(self, imaging: CameraImaging, det, prepared: _Prepared, landmark: int, bearing_rad: float) -> dict:
-        """One decoded marker, JSON-ready, in frame pixels; ``bearing_rad`` robot frame, from the mount."""
-        corners = prepared.to_frame(det.corners)
+    def _record(self, imaging: CameraImaging, det, corners: np.ndarray, centre: np.ndarray, landmark: int,
+                bearing_rad: float) -> dict:
+        """One decoded marker, JSON-ready; ``corners``, ``centre`` in frame pixels; ``bearing_rad`` robot
+        frame, from the mount."""
         side_px = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
         record = {"camera": imaging.name, "marker_id": det.marker_id, "landmark": landmark,
-                  "centre_px": [round(float(v), 3) for v in quad_centre(corners)], "side_px": round(side_px, 2),
+                  "centre_px": [round(float(v), 3) for v in centre], "side_px": round(side_px, 2),
                   "bearing_deg": round(math.degrees(bearing_rad), 4), "refined": det.refined}
         if self.marker_size_m is not None:
             # Frontal pinhole approximation: a plausibility check on the triangulation, not a measurement.
