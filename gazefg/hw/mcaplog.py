@@ -54,12 +54,15 @@ def _ns(stamp_s: float) -> int:
 
 
 def _jsonable(value):
+    """``value`` with arrays and numpy scalars as Python values and every non-finite float as ``None``
+    (JSON has no NaN: a policy that computed nothing leaves NaN scores, a camera without a frame a NaN
+    stamp)."""
     if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return _jsonable(value.item())
     if isinstance(value, float) and not np.isfinite(value):
-        return None  # JSON has no NaN; a policy that computed nothing leaves NaN scores
+        return None
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -340,7 +343,9 @@ def summarize(contents: LogContents, path: str = "") -> str:
         lines.append("landmarks observed (steps; first at t): " + (", ".join(
             f"{j + 1}: {seen[j]} (t={first[j]})" for j in sorted(seen)) or "none"))
         detections = sum(len(s.get("detections", [])) for s in steps)
-        lines.append(f"detections: {detections}; final entropy {steps[-1].get('entropy', float('nan')):.2f} nats; "
+        entropy = steps[-1].get("entropy")  # None: not finite (JSON has no NaN)
+        lines.append(f"detections: {detections}; final entropy "
+                     f"{'n/a' if entropy is None else f'{entropy:.2f} nats'}; "
                      f"current landmark {steps[-1].get('current', 0) + 1}" + (" (done)" if steps[-1].get("done") else ""))
         latency = np.array([s["latency_ms"] for s in steps if s.get("latency_ms") is not None])
         if latency.size:

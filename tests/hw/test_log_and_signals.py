@@ -3,6 +3,7 @@ stays readable when the run is stopped by Ctrl-C or killed outright (the robot C
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -70,6 +71,37 @@ def test_an_image_that_does_not_encode_is_a_logged_fault_not_a_corrupt_message(t
     [fault] = contents.faults
     assert fault["device"] == "camera middle" and fault["message"].startswith(
         "image 8 (uint8, shape (48, 64, 2)) could not be encoded as jpeg (")
+
+
+def test_nan_in_arrays_and_numpy_scalars_is_written_as_valid_json(tmp_path):
+    from mcap.reader import make_reader
+
+    from gazefg.hw.mcaplog import RUN_TOPIC, STEP_TOPIC, RunLog
+    from gazefg.loop import StepRecord
+    from gazefg.policy import Decision
+
+    path = tmp_path / "run.mcap"
+    log = RunLog(path, ["left"], config={"array": np.array([1.0, np.nan]), "scalar": np.float64("nan"),
+                                         "nested": [np.array([[np.inf, 2.0]])], "count": np.int64(3)})
+    log.step(StepRecord(0, "a", (), 0, np.array([[np.nan, 1.0]]), np.eye(2)[None], np.float64("nan"), 0, False,
+                        (0.0, 0.0), Decision("a"), np.zeros(3), None, None, None, 0.0, 0.0, {}),
+             extra={"values": np.array([np.nan, 0.5], dtype=np.float32), "flag": np.bool_(True)})
+    log.close()
+
+    def strict(text):  # Python's json accepts NaN and Infinity; JSON (and Foxglove) does not
+        return json.loads(text, parse_constant=lambda name: pytest.fail(f"{name} written into the log's JSON"))
+
+    with open(path, "rb") as stream:
+        messages = {channel.topic: strict(message.data) for _, channel, message in
+                    make_reader(stream).iter_messages(topics=[RUN_TOPIC, STEP_TOPIC]) if channel.topic == STEP_TOPIC
+                    or b'"start"' in message.data}
+    assert messages[RUN_TOPIC]["config"] == {"array": [1.0, None], "scalar": None, "nested": [[[None, 2.0]]],
+                                             "count": 3}
+    step = messages[STEP_TOPIC]
+    assert step["means"] == [[None, 1.0]] and step["entropy"] is None
+    assert step["values"] == [None, 0.5] and step["flag"] is True
+    from gazefg.hw.mcaplog import summarize
+    assert "final entropy n/a;" in summarize(read_log(path))  # read back as None, and summarized
 
 
 def test_log_summary_of_a_file_that_is_not_mcap_is_one_error(tmp_path, capsys):
