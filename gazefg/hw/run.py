@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
-from ..errors import GazefgError
+from ..errors import ConfigError, GazefgError
 from ..loop import StepRecord, run_episode
 from .config import RobotConfig
 from .devices import Cameras
@@ -57,7 +57,8 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
     """Run the mission of ``config`` on its devices, logging to ``log_path`` (a new MCAP file).
 
     Args:
-        steps: step limit (default: the config's); the run ends earlier once the last landmark is reached.
+        steps: step limit, >= 1 (default: the config's); the run ends earlier once the last landmark is
+            reached.
         cameras: open cameras for the ``emulated`` camera backend (required by it, refused otherwise);
             the run owns and closes them.
         quiet: no per-step line on stderr (faults are always printed).
@@ -65,12 +66,16 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
         the end status (also the log's last record) and the exit code: 0, 130 when interrupted (Ctrl-C),
         143 when terminated (:class:`Terminated`).
     Raises:
+        ConfigError: ``steps`` below 1, before anything is opened or logged.
         GazefgError: a bad config part or a device fault, after the robot was stopped and the log finished.
     """
+    steps = config.steps if steps is None else steps
+    if steps < 1:
+        raise ConfigError(f"must be >= 1, got {steps}", key="--steps")
+    # Also checked by open_devices (for its other callers); here it is refused before the log exists.
     check_camera_source(config, cameras)
     mission = build_mission(config)
     detector = make_detector(config)
-    steps = steps or config.steps
     status, code = "completed", 0
     with ExitStack() as stack:
         log = RunLog(log_path, [c.name for c in config.cameras], image_format=config.log["image_format"],

@@ -204,6 +204,15 @@ def test_a_bad_config_is_rejected_before_anything_moves(tmp_path, servo_bus, ros
     assert not (tmp_path / "run.mcap").exists()
 
 
+@pytest.mark.parametrize("steps", ["0", "-3"])
+def test_a_step_limit_below_one_is_refused_naming_steps(tmp_path, servo_bus, rosbridge, capsys, steps):
+    # not the config's limit in its place (0 is falsy), nor a run of no steps
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    assert main(["robot", str(config), "--log", str(tmp_path / "run.mcap"), "--steps", steps]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"gazefg: error: --steps: must be >= 1, got {steps}"]
+    assert servo_bus.packets == 0 and rosbridge.clients == 0 and not (tmp_path / "run.mcap").exists()
+
+
 def test_check_validates_without_opening_anything(tmp_path, servo_bus, rosbridge, capsys):
     config = write_config(tmp_path, servo_bus, rosbridge)
     assert main(["robot", str(config), "--check"]) == 0
