@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import glob
+import math
+import sys
 
 HELP = "calibrate a camera's intrinsics from chessboard images (cv2.calibrateCamera)"
 
@@ -33,13 +35,24 @@ def run(args: argparse.Namespace) -> int:
     if args.camera not in names:
         raise ConfigError(f"no camera {args.camera!r}; the config has {', '.join(names)}", file=args.config)
     parts = args.board.lower().split("x")
-    if len(parts) != 2 or not all(p.isdigit() for p in parts):
-        raise ConfigError(f"--board must look like 9x6, got {args.board!r}")
+    if len(parts) != 2 or not all(p.isdigit() and int(p) >= 3 for p in parts):
+        raise ConfigError(f"must look like 9x6 (inner corners per row x column, each at least 3), got {args.board!r}",
+                          key="--board")
     board = (int(parts[0]), int(parts[1]))
+    if not (math.isfinite(args.square_m) and args.square_m > 0):
+        raise ConfigError(f"must be a number > 0 (the side of a square, m), got {args.square_m:g}", key="--square-m")
     files = sorted(glob.glob(args.images))
-    images = [image for image in (cv2.imread(f, cv2.IMREAD_GRAYSCALE) for f in files) if image is not None]
+    if not files:
+        raise ConfigError(f"no files match {args.images!r}", key="--images")
+    read = [(f, cv2.imread(f, cv2.IMREAD_GRAYSCALE)) for f in files]
+    images = [image for _, image in read if image is not None]
+    unread = [f for f, image in read if image is None]
     if not images:
-        raise ConfigError(f"no readable images match {args.images!r}")
+        raise ConfigError(f"none of the {len(files)} files matching {args.images!r} reads as an image: "
+                          + ", ".join(unread), key="--images")
+    if unread:
+        print(f"gazefg: warning: {len(unread)} of {len(files)} files do not read as images, left out: "
+              + ", ".join(unread), file=sys.stderr)
     intrinsics, rms = calibrate_intrinsics(images, board, args.square_m)
     dist = ", ".join(f"{v:.6g}" for v in intrinsics["dist"])
     value = (f"{{ fx = {intrinsics['fx']:.3f}, fy = {intrinsics['fy']:.3f}, cx = {intrinsics['cx']:.3f}, "

@@ -165,3 +165,54 @@ def test_camera_headers_with_comments_are_counted_and_the_file_is_replaced_whole
     assert "[[ camera ]] # the middle one\npan_offset_deg = 2.5\n" in config.read_text()
     with pytest.raises(ConfigError, match=r"robot.toml: has 3 \[\[camera\]\] tables, no camera 4"):
         set_camera_key(config, 3, "pan_offset_deg", "0.0")
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--square-m", "0"], "--square-m: must be a number > 0 (the side of a square, m), got 0"),
+    (["--square-m=-0.02"], "--square-m: must be a number > 0 (the side of a square, m), got -0.02"),
+    (["--square-m", "nan"], "--square-m: must be a number > 0 (the side of a square, m), got nan"),
+    (["--board", "9by6"], "--board: must look like 9x6 (inner corners per row x column, each at least 3), got '9by6'"),
+    (["--board", "9x1"], "--board: must look like 9x6 (inner corners per row x column, each at least 3), got '9x1'"),
+])
+def test_calibrate_camera_options_are_checked_naming_the_option(tmp_path, servo_bus, rosbridge, capsys, options,
+                                                                message):
+    from gazefg.cli import main
+
+    from .conftest import write_config
+
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    cv2.imwrite(str(tmp_path / "view.png"), np.zeros((H, W), np.uint8))
+    assert main(["calibrate-camera", str(config), "--camera", "left", "--images", str(tmp_path / "*.png"),
+                 *options]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"gazefg: error: {message}"]
+
+
+def test_calibrate_camera_names_the_files_that_do_not_read(tmp_path, servo_bus, rosbridge, capsys):
+    from gazefg.cli import main
+
+    from .conftest import write_config
+
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    views = tmp_path / "views"
+    views.mkdir()
+    for i, view in enumerate(_chessboard_views(np.array([[FX, 0, CX], [0, FX, 240.0], [0, 0, 1]]))):
+        cv2.imwrite(str(views / f"left_{i:02d}.png"), view)
+    (views / "left_98.png").write_text("not an image")
+    (views / "left_99.png").write_bytes(b"")
+    command = ["calibrate-camera", str(config), "--camera", "left", "--images", str(views / "left_*.png"),
+               "--square-m", "0.03"]
+    assert main(command) == 0
+    captured = capsys.readouterr()
+    assert captured.err.strip().splitlines() == [
+        f"gazefg: warning: 2 of {len(list(views.iterdir()))} files do not read as images, left out: "
+        f"{views / 'left_98.png'}, {views / 'left_99.png'}"]
+    assert "left: intrinsics = { fx = " in captured.out
+    # none that reads: an error naming them
+    command[command.index("--images") + 1] = str(views / "left_9*.png")
+    assert main(command) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"gazefg: error: --images: none of the 2 files matching '{views / 'left_9*.png'}' reads as an image: "
+        f"{views / 'left_98.png'}, {views / 'left_99.png'}"]
+    command[command.index("--images") + 1] = str(views / "right_*.png")
+    assert main(command) == 2
+    assert capsys.readouterr().err.strip() == f"gazefg: error: --images: no files match '{views / 'right_*.png'}'"
