@@ -71,8 +71,9 @@ class Detector(Protocol):
         pan angles, rad."""
 
 
-#: ``report(device, message, fatal)``: where reported conditions go (the run log, the terminal).
-FaultReporter = Callable[[str, str, bool], None]
+#: ``report(device, message)``: where non-fatal faults and reported conditions go (the run log, the
+#: terminal); a fatal fault is raised instead, as a :class:`~gazefg.errors.DeviceError`.
+FaultReporter = Callable[[str, str], None]
 
 #: A pan whose reading after the grab differs by more than this from the one before it moved during
 #: the exposure, rad (about one servo unit).
@@ -109,7 +110,7 @@ class RobotWorld:
         self.deadline_s = self.dt if deadline_s is None else float(deadline_s)
         self.camera_timeout_s, self.max_camera_failures = float(camera_timeout_s), int(max_camera_failures)
         self.odom_timeout_s, self.reconnect_timeout_s = float(odom_timeout_s), float(reconnect_timeout_s)
-        self._report = report or (lambda device, message, fatal: None)
+        self._report = report or (lambda device, message: None)
         self._on_frames = on_frames
         self._names = tuple(c.name for c in rig.cameras)
         self._failures = np.zeros(len(self._names), dtype=int)
@@ -138,14 +139,14 @@ class RobotWorld:
         t_settle = time.monotonic() - tic
         if not settled:
             off = np.rad2deg(np.abs(reading.positions_rad - reading.goal_rad))
-            self._fault("pans", f"not settled in time (off by {', '.join(f'{v:.1f}°' for v in off)}); "
+            self._report("pans", f"not settled in time (off by {', '.join(f'{v:.1f}°' for v in off)}); "
                                 "grabbing with the measured angles")
         tic = time.monotonic()
         frames = self.cameras.grab(self.camera_timeout_s)
         t_grab = time.monotonic() - tic
         moved = np.abs(self.pans.read().positions_rad - reading.positions_rad)
         for k in np.flatnonzero(moved > _MOVED_RAD):
-            self._fault(f"pan {self._names[k]}", f"moved {np.rad2deg(moved[k]):.2f}° during the grab; its "
+            self._report(f"pan {self._names[k]}", f"moved {np.rad2deg(moved[k]):.2f}° during the grab; its "
                                                  "bearings use the angle read before it")
         self._check_frames(frames)
         tic = time.monotonic()
@@ -156,7 +157,7 @@ class RobotWorld:
         detected = self.detector(frames, reading.positions_rad)
         t_detect = time.monotonic() - tic
         for name, message in detected.errors.items():
-            self._fault(f"camera {name}", f"detector failed: {message}; no markers from it this step")
+            self._report(f"camera {name}", f"detector failed: {message}; no markers from it this step")
         info: dict[str, float | int | str] = {"t": self.t, "pans_settled": bool(settled),
                                               "pans_moved_deg": float(np.rad2deg(moved.max(initial=0.0)))}
         for k, name in enumerate(self._names):
@@ -175,7 +176,7 @@ class RobotWorld:
         latency = time.monotonic() - self._step_start
         if latency > self.deadline_s:  # do not start a command that is already stale
             stopped = self.base.stop()
-            self._fault("loop", f"step took {1e3 * latency:.0f} ms, over the {1e3 * self.deadline_s:.0f} ms deadline; "
+            self._report("loop", f"step took {1e3 * latency:.0f} ms, over the {1e3 * self.deadline_s:.0f} ms deadline; "
                                 + ("base stopped for this step" if stopped else UNDELIVERED))
         else:
             self.base.drive(control, until_s=period_end + self.deadline_s)
@@ -184,7 +185,7 @@ class RobotWorld:
         sample = self.base.odometry()
         if sample is None or time.monotonic() - sample.received_s > self.odom_timeout_s:
             stopped = self.base.stop()
-            self._fault("base", "odometry gap: no odometry for "
+            self._report("base", "odometry gap: no odometry for "
                                 f"{'ever' if sample is None else f'{time.monotonic() - sample.received_s:.1f} s'}; "
                                 + ("base stopped" if stopped else f"{UNDELIVERED}: only its own cmd_vel timeout "
                                    "stops it") + "; waiting for the link")
@@ -228,9 +229,6 @@ class RobotWorld:
             raise DeviceError("while closing devices: " + "; ".join(errors))
 
     # --- internals ---------------------------------------------------------------------------------
-    def _fault(self, device: str, message: str, fatal: bool = False) -> None:
-        self._report(device, message, fatal)
-
     def _command_pans(self, gaze: np.ndarray) -> None:
         command = self.pans.command(gaze)
         self._goal = command.goal_rad
@@ -240,7 +238,7 @@ class RobotWorld:
                 continue
             self._clamps_reported.add(key)
             low, high = np.rad2deg(self.pans.gaze_min_rad), np.rad2deg(self.pans.gaze_max_rad)
-            self._fault(f"pan {self._names[k]}", f"gaze {np.rad2deg(gaze[k]):.1f}° outside [{low:.0f}°, "
+            self._report(f"pan {self._names[k]}", f"gaze {np.rad2deg(gaze[k]):.1f}° outside [{low:.0f}°, "
                                                  f"{high:.0f}°]: clamped to {np.rad2deg(command.goal_rad[k]):.1f}° "
                                                  "(reported once)")
 
@@ -255,7 +253,7 @@ class RobotWorld:
             if self._failures[k] >= self.max_camera_failures:
                 text = f"camera {self._names[k]}: {self._failures[k]} consecutive frames missing; stopping the robot"
                 raise DeviceError(text)
-            self._fault(f"camera {self._names[k]}", message)
+            self._report(f"camera {self._names[k]}", message)
 
     def _fresh_odometry(self, since: OdomSample | None) -> OdomSample:
         """Wait (bounded by ``reconnect_timeout_s``) for odometry newer than ``since`` and recent."""

@@ -83,8 +83,8 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
                      config={"file": config.file, "steps": steps, "scenario": config.scenario.to_dict()})
         world = None
 
-        def report(device: str, message: str, fatal: bool) -> None:  # also from the base's watchdog thread
-            log.fault(device, message, t=world.t if world else None, fatal=fatal)
+        def report(device: str, message: str) -> None:  # also from the base's watchdog thread
+            log.fault(device, message, t=world.t if world else None)
             print(f"gazefg: {device}: {message}", file=sys.stderr)
 
         try:

@@ -133,7 +133,7 @@ def open_devices(config: RobotConfig, stack: ExitStack, cameras: Cameras | None 
     base_options = dict(config.base)
     base_options.pop("backend")
     base = RosbridgeBase(**base_options, report=None if report is None else (
-        lambda message: report("base", message, False)))
+        lambda message: report("base", message)))
     stack.callback(base.close)
     return cameras, pans, base
 

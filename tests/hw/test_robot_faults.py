@@ -239,7 +239,7 @@ def test_a_missed_deadline_stops_the_base_and_never_drives_it(tmp_path, servo_bu
     with ExitStack() as opening:
         devices = open_devices(config, opening)
         world = make_world(config, devices, mission.rig, slow_detector,
-                           report=lambda device, message, fatal: reports.append((device, message)))
+                           report=lambda device, message: reports.append((device, message)))
         opening.pop_all()
     gaze = mission.rig.gaze("a")
     try:
