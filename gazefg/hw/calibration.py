@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import ConfigError, DeviceError
 from ..files import write_atomic
 from .config import RobotConfig
-from .devices import Cameras, PanReading, PanServos
+from .devices import Cameras, PanReading, PanServos, not_settled
 from .dynamixel import UNIT_RAD
 
 __all__ = ["calibrate_pans", "calibrate_pan_offsets", "calibrate_intrinsics", "set_camera_key", "Locator"]
@@ -37,9 +37,7 @@ def _at_rest(pans: PanServos, timeout_s: float) -> PanReading:
     come to rest in ``timeout_s`` — an angle read while moving is not the one the frame is taken at."""
     reading, settled = pans.wait_settled(timeout_s)
     if not settled:
-        off = np.rad2deg(np.abs(reading.positions_rad - reading.goal_rad))
-        raise DeviceError(f"pan servos did not come to rest within {timeout_s:g} s (off by "
-                          f"{', '.join(f'{v:.2f}°' for v in off)}); is a mount blocked?")
+        raise DeviceError(f"pan servos: {not_settled(reading, timeout_s)}; is a mount blocked?")
     return reading
 
 
@@ -76,7 +74,7 @@ def calibrate_pans(pans: PanServos, cameras: Cameras, locate: Locator, mounts_m:
                 continue
             error = None if frame is None else locate(k, frame.image)
             if error is None:
-                raise DeviceError(f"camera {getattr(cameras, 'names', range(len(frames)))[k]}: no marker seen at "
+                raise DeviceError(f"camera {cameras.names[k]}: no marker seen at "
                                   f"pan {np.rad2deg(reading.positions_rad[k]):.1f}°; place it at {list(marker_m)} m")
             offsets[k] = reading.positions_rad[k] + error - wanted[k]
             shaft[k] = reading.positions_rad[k] + error

@@ -1,20 +1,22 @@
 """The three device roles of the robot, each a small protocol, and the values they exchange.
 
-Backends are chosen by name in the robot config: cameras (``genicam``, ``opencv``, ``replay``),
-pan servos (``dynamixel``), base (``rosbridge``). Units: rad, m, s; times are host clocks —
+Backends are chosen by name in the robot config: cameras (``genicam``, ``opencv``, ``replay``, or
+``emulated``: cameras the caller opens and passes in, e.g. the pybullet-rendered
+:class:`~gazefg.hw.emulators.cameras.BulletCameras`), pan servos (``dynamixel``), base (``rosbridge``). Units: rad, m, s; times are host clocks —
 ``time.time()`` for stamps that go into logs, ``time.monotonic()`` for deadlines.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Protocol
 
 import numpy as np
 
 from ..types import Control
 
-__all__ = ["Frame", "Cameras", "PanCommand", "PanReading", "PanServos", "OdomSample", "Base", "UNDELIVERED"]
+__all__ = ["Frame", "Cameras", "PanCommand", "PanReading", "PanServos", "OdomSample", "Base", "UNDELIVERED",
+           "not_settled"]
 
 #: The fault of a zero command the link to the base could not carry: nothing on this side can stop a
 #: base it cannot reach; only the base's own command timeout does.
@@ -38,7 +40,6 @@ class Frame:
     stamp_s: float
 
 
-@runtime_checkable
 class Cameras(Protocol):
     """The robot's cameras, grabbed together."""
 
@@ -70,7 +71,14 @@ class PanReading:
     moving: np.ndarray
 
 
-@runtime_checkable
+def not_settled(reading: PanReading, timeout_s: float | None = None) -> str:
+    """What pans that did not settle (:meth:`PanServos.wait_settled`) report: how far each still is from
+    its goal, after ``timeout_s`` (``None``: the servos' own settle timeout)."""
+    off = np.rad2deg(np.abs(reading.positions_rad - reading.goal_rad))
+    within = "in time" if timeout_s is None else f"within {timeout_s:g} s"
+    return f"not settled {within} (off by {', '.join(f'{v:.2f}°' for v in off)})"
+
+
 class PanServos(Protocol):
     """The cameras' pan mounts, in the rig's camera order."""
 
@@ -100,7 +108,6 @@ class OdomSample:
     received_s: float
 
 
-@runtime_checkable
 class Base(Protocol):
     """The differential-drive base."""
 

@@ -39,7 +39,7 @@ from ..models import control_between
 from ..rig import Rig
 from ..types import Control, Observation
 from ..world import Truth
-from .devices import UNDELIVERED, Base, Cameras, Frame, OdomSample, PanServos
+from .devices import UNDELIVERED, Base, Cameras, Frame, OdomSample, PanServos, not_settled
 
 __all__ = ["RobotWorld", "Detected", "Detector", "FaultReporter"]
 
@@ -138,9 +138,7 @@ class RobotWorld:
         reading, settled = self.pans.wait_settled()
         t_settle = time.monotonic() - tic
         if not settled:
-            off = np.rad2deg(np.abs(reading.positions_rad - reading.goal_rad))
-            self._report("pans", f"not settled in time (off by {', '.join(f'{v:.1f}°' for v in off)}); "
-                                "grabbing with the measured angles")
+            self._report("pans", f"{not_settled(reading)}; grabbing with the measured angles")
         tic = time.monotonic()
         frames = self.cameras.grab(self.camera_timeout_s)
         t_grab = time.monotonic() - tic
