@@ -50,11 +50,10 @@ import cv2
 import numpy as np
 
 from gazefg.hw.config import robot_config_from_dict
-from gazefg.hw.detection import CameraImaging, MarkerPerception
 from gazefg.hw.devices import Frame
 from gazefg.hw.emulators.cameras import bullet_intrinsics
 from gazefg.hw.mcaplog import RunLog
-from gazefg.hw.setup import build_mission, make_detector, make_world, marker_detector, open_devices
+from gazefg.hw.setup import build_mission, make_detector, make_world, open_devices
 from gazefg.loop import run_episode
 from gazefg.models import to_robot_frame
 from gazefg.sim.bullet import BulletWorld, robot_rig
@@ -63,7 +62,7 @@ from _common import write_json
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "studies" / "scenarios" / "prior-off.toml"
-MOUNTS = ((0.0, 0.15), (0.0, 0.0), (0.0, -0.15))  # the pybullet robot's cameras
+MOUNTS = robot_rig().camera_offsets  # the pybullet robot's cameras, (3, 2), m
 SPEED = 0.1  # m/s, the paper's
 TARGETS_MS = {640: 100.0, 2048: 400.0}
 NAMES = ("left", "middle", "right")
@@ -98,12 +97,12 @@ class _Rendered:
         pass
 
 
-def render(size: int, steps: int, dt: float) -> tuple[list[list[np.ndarray]], list[np.ndarray], object]:
-    """Frames (BGR) at the poses the base reaches at each step, the poses, and the scenario."""
+def render(size: int, height: int, steps: int, dt: float) -> tuple[list[list[np.ndarray]], list[np.ndarray], object]:
+    """Frames (BGR) of ``size``×``height`` px at the poses the base reaches at each step, the poses, and
+    the scenario."""
     from gazefg.scenario import load_scenario
 
     scenario = load_scenario(SCENARIO)
-    height = size * 3 // 4 if size == 640 else size
     world = BulletWorld(scenario, robot_rig(), resolution=[size, height])
     sets, poses = [], []
     try:
@@ -124,7 +123,8 @@ def config_for(size: int, height: int, detect_width: int | None, dt: float, serv
     data = {
         "scenario": str(SCENARIO), "dt": dt, "perception": perception,
         "cameras": {"backend": "emulated", "timeout_s": 0.5},
-        "camera": [{"name": n, "device": str(k), "servo_id": k + 1, "mount_m": list(m), "intrinsics": intrinsics}
+        "camera": [{"name": n, "device": str(k), "servo_id": k + 1, "mount_m": [float(v) for v in m],
+                    "intrinsics": intrinsics}
                    for k, (n, m) in enumerate(zip(NAMES, MOUNTS))],
         "servos": {"port": servo_port, "settle_timeout_s": 0.3},
         "base": {"host": "127.0.0.1", "port": ws_port},
@@ -178,9 +178,7 @@ def run_loop(frame_sets, size: int, height: int, detect_width: int | None, dt: f
 
 def quality(frame_sets, poses, scenario, size: int, height: int, detect_width: int | None) -> dict:
     """Markers decoded per frame set and bearing errors against the rendered geometry (pans at 0)."""
-    config = config_for(size, height, detect_width, 1.0, "/dev/null", 1)
-    cameras = [CameraImaging(n, bullet_intrinsics(size, height), detect_width) for n in NAMES]
-    perception = MarkerPerception(cameras, MOUNTS, marker_detector(config), scenario.marker_ids, 1e-3)
+    perception = make_detector(config_for(size, height, detect_width, 1.0, "/dev/null", 1))
     decoded, errors = [], []
     for images, pose in zip(frame_sets, poses):
         markers = perception([Frame(k, im, 0, 0.0) for k, im in enumerate(images)], np.zeros(3)).markers
@@ -220,7 +218,7 @@ def main() -> None:
                                                 (1024, "2048×2048 detection at 1024 px")))):
             height = 480 if size == 640 else size
             tic = time.perf_counter()
-            frame_sets, poses, scenario = render(size, steps, dt)
+            frame_sets, poses, scenario = render(size, height, steps, dt)
             print(f"rendered {steps} × 3 frames of {size}×{height} in {time.perf_counter() - tic:.0f} s", flush=True)
             for detect_width, name in variants:
                 q = quality(frame_sets, poses, scenario, size, height, detect_width)

@@ -17,6 +17,7 @@ pytest.importorskip("roslibpy")
 from gazefg.hw.emulators.dynamixel import DynamixelEmulator  # noqa: E402
 from gazefg.hw.emulators.cameras import bullet_intrinsics  # noqa: E402
 from gazefg.hw.emulators.rosbridge import FakeRosbridge  # noqa: E402
+from gazefg.sim.bullet import robot_rig  # noqa: E402
 
 SCENARIO = """\
 name = "short"
@@ -102,7 +103,7 @@ def write_config(folder: Path, bus: DynamixelEmulator, fake: FakeRosbridge, came
 
 
 PRIOR_OFF = (Path(__file__).parents[2] / "studies/scenarios/prior-off.toml").read_text()
-MOUNTS = ([0.0, 0.15], [0.0, 0.0], [0.0, -0.15])  # the pybullet robot's cameras (0.15 m baseline)
+MOUNTS = robot_rig().camera_offsets.tolist()  # the pybullet robot's cameras, [x, y] m (0.15 m baseline)
 TRUE_OFFSETS_DEG = (1.5, -1.0, 2.0)  # the servos' shaft angle at zero gaze, as calibrate-pan would find
 
 

@@ -21,7 +21,7 @@ pytestmark = pytest.mark.timeout(60)
 
 SCENARIO = scenario_from_dict({"name": "one", "start": {"x": 0.0, "y": 0.0}, "landmark": [
     {"true": [1.8, 0.2], "prior_mean": [1.8, 0.2], "prior_var": 0.1, "marker_id": 7}]})
-MOUNTS = np.array([[0.0, 0.15], [0.0, 0.0], [0.0, -0.15]])
+MOUNTS = robot_rig().camera_offsets  # the pybullet robot's cameras, (3, 2), m
 POSE = np.array([0.1, -0.05, 0.05])  # the robot, world frame
 PANS = np.radians([8.0, 3.0, -4.0])
 
