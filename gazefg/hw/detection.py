@@ -60,6 +60,10 @@ class CameraImaging:
             size it was made at — a frame of another size is then a :class:`DeviceError`.
         detect_width_px: frames wider than this are downscaled to this width for detection;
             ``None`` detects at full resolution.
+
+    Attributes:
+        intrinsics: the calibration as an :class:`~gazefg.perception.Intrinsics` of the full frame
+            (frame pixels); each detection image has its own, scaled (see :meth:`prepare`).
     """
 
     def __init__(self, name: str, intrinsics: dict, detect_width_px: int | None = None):
