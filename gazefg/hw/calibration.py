@@ -20,8 +20,9 @@ import cv2
 import numpy as np
 
 from ..errors import ConfigError, DeviceError
+from ..files import write_atomic
 from .config import RobotConfig
-from .devices import Cameras, PanReading, PanServos
+from .devices import Cameras, PanReading, PanServos, not_settled
 from .dynamixel import UNIT_RAD
 
 __all__ = ["calibrate_pans", "calibrate_pan_offsets", "calibrate_intrinsics", "set_camera_key", "Locator"]
@@ -36,9 +37,7 @@ def _at_rest(pans: PanServos, timeout_s: float) -> PanReading:
     come to rest in ``timeout_s`` — an angle read while moving is not the one the frame is taken at."""
     reading, settled = pans.wait_settled(timeout_s)
     if not settled:
-        off = np.rad2deg(np.abs(reading.positions_rad - reading.goal_rad))
-        raise DeviceError(f"pan servos did not come to rest within {timeout_s:g} s (off by "
-                          f"{', '.join(f'{v:.2f}°' for v in off)}); is a mount blocked?")
+        raise DeviceError(f"pan servos: {not_settled(reading, timeout_s)}; is a mount blocked?")
     return reading
 
 
@@ -75,7 +74,7 @@ def calibrate_pans(pans: PanServos, cameras: Cameras, locate: Locator, mounts_m:
                 continue
             error = None if frame is None else locate(k, frame.image)
             if error is None:
-                raise DeviceError(f"camera {getattr(cameras, 'names', range(len(frames)))[k]}: no marker seen at "
+                raise DeviceError(f"camera {cameras.names[k]}: no marker seen at "
                                   f"pan {np.rad2deg(reading.positions_rad[k]):.1f}°; place it at {list(marker_m)} m")
             offsets[k] = reading.positions_rad[k] + error - wanted[k]
             shaft[k] = reading.positions_rad[k] + error
@@ -143,16 +142,22 @@ def calibrate_intrinsics(images: Sequence[np.ndarray], board: tuple[int, int], s
             "width": int(size[0]), "height": int(size[1])}, float(rms)
 
 
+#: A table header line, ``[name]`` or ``[[name]]``, possibly followed by a comment.
+_HEADER = re.compile(r"^\s*\[\[?\s*[\w.\"' -]+?\s*\]\]?\s*(#.*)?$")
+_CAMERA_HEADER = re.compile(r"^\s*\[\[\s*camera\s*\]\]\s*(#.*)?$")
+
+
 def set_camera_key(path: str | Path, camera: int, key: str, value_toml: str) -> None:
     """Set ``key = value_toml`` in the ``camera``-th (0-based) ``[[camera]]`` table of a TOML file,
-    keeping everything else (comments, order) as it is."""
+    keeping everything else (comments, order) as it is. The file is replaced atomically: an
+    interrupted write leaves the old file whole."""
     path = Path(path)
     lines = path.read_text().splitlines(keepends=True)
-    headers = [k for k, line in enumerate(lines) if line.strip() == "[[camera]]"]
+    headers = [k for k, line in enumerate(lines) if _CAMERA_HEADER.match(line)]
     if camera >= len(headers):
         raise ConfigError(f"has {len(headers)} [[camera]] tables, no camera {camera + 1}", file=str(path))
     start = headers[camera] + 1
-    end = next((k for k in range(start, len(lines)) if lines[k].lstrip().startswith("[")), len(lines))
+    end = next((k for k in range(start, len(lines)) if _HEADER.match(lines[k])), len(lines))
     pattern = re.compile(rf"^\s*{re.escape(key)}\s*=")
     new = f"{key} = {value_toml}\n"
     for k in range(start, end):
@@ -160,5 +165,7 @@ def set_camera_key(path: str | Path, camera: int, key: str, value_toml: str) -> 
             lines[k] = new
             break
     else:
+        if not lines[start - 1].endswith("\n"):  # the header is the file's last line
+            lines[start - 1] += "\n"
         lines.insert(start, new)
-    path.write_text("".join(lines))
+    write_atomic(path, "".join(lines))

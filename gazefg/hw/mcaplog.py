@@ -6,7 +6,8 @@ Channels (Foxglove well-known schemas where one fits, JSON otherwise):
 - ``/odom`` — ``foxglove.PoseInFrame`` in ``odom``: the base's own odometry (its ``odom`` topic) at
   the step, where the world reports one (``odom_x_m``, ``odom_y_m``, ``odom_theta_rad``).
 - ``/dead_reckoning`` — ``foxglove.PoseInFrame`` in ``odom``: the pose the loop dead-reckons from the
-  per-step (v, ω) the estimator predicted with (the chord model: a straight step, then the turn).
+  per-step (v, ω) the estimator predicted with (the motion model: a straight step along the heading,
+  then the turn; on a curve it misses ``/odom`` by the arc's sideways offset, which the model cannot make).
 - ``/tf`` — ``foxglove.FrameTransform`` odom → base_link, from ``/odom`` where there is one, else
   from ``/dead_reckoning``.
 - ``/belief`` — ``foxglove.SceneUpdate``: one flat cylinder per landmark, its 2σ covariance ellipse,
@@ -53,12 +54,15 @@ def _ns(stamp_s: float) -> int:
 
 
 def _jsonable(value):
+    """``value`` with arrays and numpy scalars as Python values and every non-finite float as ``None``
+    (JSON has no NaN: a policy that computed nothing leaves NaN scores, a camera without a frame a NaN
+    stamp)."""
     if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return _jsonable(value.item())
     if isinstance(value, float) and not np.isfinite(value):
-        return None  # JSON has no NaN; a policy that computed nothing leaves NaN scores
+        return None
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -339,7 +343,9 @@ def summarize(contents: LogContents, path: str = "") -> str:
         lines.append("landmarks observed (steps; first at t): " + (", ".join(
             f"{j + 1}: {seen[j]} (t={first[j]})" for j in sorted(seen)) or "none"))
         detections = sum(len(s.get("detections", [])) for s in steps)
-        lines.append(f"detections: {detections}; final entropy {steps[-1].get('entropy', float('nan')):.2f} nats; "
+        entropy = steps[-1].get("entropy")  # None: not finite (JSON has no NaN)
+        lines.append(f"detections: {detections}; final entropy "
+                     f"{'n/a' if entropy is None else f'{entropy:.2f} nats'}; "
                      f"current landmark {steps[-1].get('current', 0) + 1}" + (" (done)" if steps[-1].get("done") else ""))
         latency = np.array([s["latency_ms"] for s in steps if s.get("latency_ms") is not None])
         if latency.size:

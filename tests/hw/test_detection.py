@@ -21,7 +21,7 @@ pytestmark = pytest.mark.timeout(60)
 
 SCENARIO = scenario_from_dict({"name": "one", "start": {"x": 0.0, "y": 0.0}, "landmark": [
     {"true": [1.8, 0.2], "prior_mean": [1.8, 0.2], "prior_var": 0.1, "marker_id": 7}]})
-MOUNTS = np.array([[0.0, 0.15], [0.0, 0.0], [0.0, -0.15]])
+MOUNTS = robot_rig().camera_offsets  # the pybullet robot's cameras, (3, 2), m
 POSE = np.array([0.1, -0.05, 0.05])  # the robot, world frame
 PANS = np.radians([8.0, 3.0, -4.0])
 
@@ -29,9 +29,7 @@ PANS = np.radians([8.0, 3.0, -4.0])
 def _render(width: int, height: int) -> list[np.ndarray]:
     world = BulletWorld(SCENARIO, robot_rig(), resolution=[width, height], distractors=0)
     try:
-        world.teleport(POSE, PANS)
-        world.observe(PANS)
-        return [cv2.cvtColor(image, cv2.COLOR_RGB2BGR) for image in world.last_frame.images]
+        return [cv2.cvtColor(image, cv2.COLOR_RGB2BGR) for image in world.render(POSE, PANS)]
     finally:
         world.close()
 

@@ -176,6 +176,20 @@ def test_gaze_outside_the_servo_range_is_clamped_and_reported_once(tmp_path, ser
      r"cameras.backend: 'emulated' needs the cameras passed in by the program that runs the device emulators"),
     (lambda t: t.replace('backend = "opencv"', 'backend = "genicam"'),  # never the simulated producer by default
      r"cameras.cti: is missing \(the GenTL producer \(.cti\) of the cameras, .*; \"viky\" for the genicam wheel's"),
+    # typed like a study config's sections (gazefg.config's loader): one line naming file and key, no traceback
+    (lambda t: t.replace("[navigator]", '[noise]\ncontrol_var = ["a", 1]\n[navigator]'),
+     r"robot.toml: noise.control_var\[0\]: must be float, got 'a'$"),
+    (lambda t: t.replace("[navigator]", '[noise]\nstereo_var = [-0.01, 0.02]\n[navigator]'),
+     r"robot.toml: noise.stereo_var: variances must be > 0, got \[-0.01, 0.02\]$"),
+    (lambda t: t.replace("[navigator]", '[modes_deg]\na = [0, "x", 0]\n[navigator]'),
+     r"robot.toml: modes_deg.a\[1\]: must be float, got 'x'$"),
+    (lambda t: t.replace("speed = 0.2", 'speed = "fast"'), r"robot.toml: navigator.speed: must be float, got 'fast'$"),
+    (lambda t: t.replace("speed = 0.2", "sped = 0.2"),
+     r"robot.toml: navigator.sped: unknown key \(did you mean 'speed'\?\); allowed: speed, switch_radius"),
+    (lambda t: t.replace("servo_id = 1", "servo_id = 1\nfov_deg = 400"),
+     r"robot.toml: camera\[1\].fov_deg: must be a number in \(0, 360\], degrees, got 400$"),
+    (lambda t: t.replace("[navigator]", "[estimator]\nbogus = 1\n[navigator]"),
+     r"robot.toml: estimator.bogus: estimator 'ekf' has no parameter 'bogus'"),
 ])
 def test_a_bad_config_is_rejected_before_anything_moves(tmp_path, servo_bus, rosbridge, capsys, change, message):
     config = write_config(tmp_path, servo_bus, rosbridge)
@@ -188,6 +202,15 @@ def test_a_bad_config_is_rejected_before_anything_moves(tmp_path, servo_bus, ros
     assert re.search(message, err[0]), err[0]
     assert servo_bus.packets == packets and rosbridge.clients == 0 and not rosbridge.commands
     assert not (tmp_path / "run.mcap").exists()
+
+
+@pytest.mark.parametrize("steps", ["0", "-3"])
+def test_a_step_limit_below_one_is_refused_naming_steps(tmp_path, servo_bus, rosbridge, capsys, steps):
+    # not the config's limit in its place (0 is falsy), nor a run of no steps
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    assert main(["robot", str(config), "--log", str(tmp_path / "run.mcap"), "--steps", steps]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"gazefg: error: --steps: must be >= 1, got {steps}"]
+    assert servo_bus.packets == 0 and rosbridge.clients == 0 and not (tmp_path / "run.mcap").exists()
 
 
 def test_check_validates_without_opening_anything(tmp_path, servo_bus, rosbridge, capsys):
@@ -216,7 +239,7 @@ def test_a_missed_deadline_stops_the_base_and_never_drives_it(tmp_path, servo_bu
     with ExitStack() as opening:
         devices = open_devices(config, opening)
         world = make_world(config, devices, mission.rig, slow_detector,
-                           report=lambda device, message, fatal: reports.append((device, message)))
+                           report=lambda device, message: reports.append((device, message)))
         opening.pop_all()
     gaze = mission.rig.gaze("a")
     try:
