@@ -54,7 +54,8 @@ def test_no_command_is_queued_while_the_link_is_down(rosbridge):
         rosbridge.drop_clients()
         assert _wait(lambda: not base.connected)
         base.drive(Control(0.3, 0.0), until_s=time.monotonic() + 10.0)
-        assert base.dropped_commands == 1
+        # dropped, not queued (≥ 1: on a loaded machine the watchdog's 0.2 s repeat may be dropped too)
+        assert base.dropped_commands >= 1
         assert base.stop() is False  # the zero command cannot go out either, and says so
         rosbridge.available = True
         assert _wait(lambda: base.connected)
