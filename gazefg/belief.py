@@ -29,6 +29,10 @@ class Belief(Protocol):
     def update(self, observations: Sequence[Observation]) -> None:
         """Fold in this step's observations (robot frame); an empty sequence changes nothing."""
 
+    @property
+    def n_landmarks(self) -> int:
+        """N, the number of landmarks the belief tracks."""
+
     def landmarks(self) -> tuple[np.ndarray, np.ndarray]:
         """Landmark means (N, 2), m, and covariances (N, 2, 2), m², in the current robot frame."""
 
@@ -52,7 +56,12 @@ class Belief(Protocol):
 
 
 class BeliefBase:
-    """Shared behaviour of estimators: the one-mode gain is a column of the all-modes gain."""
+    """Shared behaviour of estimators: the landmark count is read from :meth:`landmarks`, the one-mode
+    gain is a column of the all-modes gain."""
+
+    @property
+    def n_landmarks(self) -> int:
+        return len(self.landmarks()[0])
 
     def information_gains(
         self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator

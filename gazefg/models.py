@@ -37,9 +37,14 @@ PAPER_CONTROL_COV = np.diag([0.01, 0.01])
 PAPER_CONTROL_COV.setflags(write=False)
 
 
-def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to [-π, π)."""
-    return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
+def wrap_angle(angle_rad: np.ndarray | float, out: np.ndarray | None = None) -> np.ndarray:
+    """Wrap angles to [-π, π); into ``out`` if given (it may be ``angle_rad`` itself)."""
+    if out is None:
+        return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
+    np.add(angle_rad, np.pi, out=out)
+    np.remainder(out, 2.0 * np.pi, out=out)
+    out -= np.pi
+    return out
 
 
 def angle_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -78,8 +83,12 @@ def transition(points: np.ndarray, v: float, omega: float, dt: float) -> np.ndar
     points = np.asarray(points, dtype=float)
     dx, dy, dth = displacement(v, omega, dt)
     c, s = _cos_sin(dth)
+    if isinstance(c, float):  # one control for every point: one small matmul (the policy's hot path)
+        out = points @ np.array([[c, -s], [s, c]])
+        out -= (dx, dy)
+        return out
     x, y = points[..., 0], points[..., 1]
-    out = np.empty(points.shape if isinstance(c, float) else np.broadcast_shapes(points.shape, np.shape(c) + (2,)))
+    out = np.empty(np.broadcast_shapes(points.shape, np.shape(c) + (2,)))
     out[..., 0] = c * x + s * y - dx
     out[..., 1] = -s * x + c * y - dy
     return out
@@ -103,9 +112,8 @@ def transition_jacobians(points: np.ndarray, v: float, omega: float, dt: float,
     F_s = np.array([[c, s], [-s, c]])
     F_u = np.empty(points.shape + (2,))
     # column 0: d/dv of −(Δx, Δy); column 1: d/dω of R(−ωdt)·l − (Δx, Δy)
-    F_u[..., 0, 0] = -dt * c
-    F_u[..., 1, 0] = dt * s
-    F_u[..., :, 1] = moved[..., ::-1] * (dt, -dt)
+    F_u[..., 0] = (-dt * c, dt * s)
+    F_u[..., 1] = moved[..., ::-1] * (dt, -dt)
     return F_s, F_u
 
 

@@ -91,12 +91,12 @@ class ActivePolicy(_PolicyBase):
         self.dt = float(dt)
         self.samples = int(samples)
         self.weights = RewardWeights(gamma, xi, zeta)
-        # row i: which modes differ from mode i; the last row (no previous mode): none
+        # row i: which modes differ from mode i (1.0) or not (0.0); the last row (no previous mode): none
         m = len(rig.mode_names)
-        self._changed = np.vstack((~np.eye(m, dtype=bool), np.zeros(m, dtype=bool)))
+        self._changed = np.vstack((1.0 - np.eye(m), np.zeros(m)))
 
     def choose(self, belief: Belief, control: Control, current: int) -> Decision:
-        n_landmarks = len(belief.landmarks()[0])  # the live belief: reading the copy would settle it
+        n_landmarks = belief.n_landmarks  # the live belief's: asking the copy could settle its prediction
         predicted = belief.copy()
         predicted.predict(control, self.dt)
         targets = [current] if current + 1 >= n_landmarks else [current, current + 1]

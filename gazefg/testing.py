@@ -98,6 +98,8 @@ def check_estimator(make: Callable[[np.ndarray, np.ndarray], Belief], rig: Rig |
     m, c = belief.landmarks()
     if m.shape != (3, 2) or c.shape != (3, 2, 2):
         _fail("landmarks()", f"shapes {m.shape}, {c.shape}, expected (3, 2), (3, 2, 2)")
+    if belief.n_landmarks != 3:
+        _fail("n_landmarks", f"{belief.n_landmarks!r} for a prior of 3 landmarks")
     if not (np.allclose(m, means, atol=1e-6) and np.allclose(c, covs, atol=1e-6)):
         _fail("landmarks()", "a new belief does not return its prior")
     if not np.isfinite(belief.entropy()):

@@ -23,15 +23,37 @@ def test_two_by_two_closed_forms_match_numpy():
     assert np.isnan(gaussian.logdet(np.array([[1.0, 2.0], [2.0, 1.0]])))
 
 
-def test_closed_form_information_update_kl_matches_the_general_path():
-    info = np.array([[[[0.0, 0.0], [0.0, 0.0]], [[40.0, -3.0], [-3.0, 25.0]], [[4.0, 2.0], [2.0, 1.0]]]] * 3)
-    got = gaussian.information_update_kl_2d(SPD, info)
-    post = np.linalg.inv(np.linalg.inv(SPD)[:, None] + info)
-    const, p_inv = gaussian.kl_shift_terms(post, SPD[:, None])
-    np.testing.assert_allclose(got[..., 0], const, atol=1e-12)
-    B = post @ p_inv @ post
-    np.testing.assert_allclose(got[..., 1:], np.stack((B[..., 0, 0], B[..., 0, 1], B[..., 1, 1]), -1), rtol=1e-12)
-    np.testing.assert_allclose(got[:, 0, 0], 0.0, atol=1e-12)  # no information: no divergence
+def _general_update_kl(prior: np.ndarray, info: np.ndarray, info_vector: np.ndarray) -> np.ndarray:
+    """KL(posterior ‖ prior) of the information-form update (Λ, η), written out with inverses."""
+    post = np.linalg.inv(np.linalg.inv(prior) + info)
+    const, p_inv = gaussian.kl_shift_terms(post, prior)
+    return gaussian.kl_of_shift(const, p_inv, (post @ info_vector[..., None])[..., 0])
+
+
+def test_closed_form_bearing_kl_matches_the_general_update():
+    """c + q·ι² against the update with Λ = HᵀH/σ², η = ι·Hᵀ/σ², for several Jacobians and innovations."""
+    H = np.array([[[-0.1, 0.5], [0.3, 0.2]], [[2.0, -1.0], [0.0, 0.4]], [[0.05, 0.0], [-0.7, -0.7]]])  # (L, U, 2)
+    var = 0.05
+    c, q = gaussian.bearing_update_kl(SPD, H, var)
+    assert c.shape == q.shape == (3, 2)
+    for iota in (0.0, 0.3, -1.2):
+        info = H[..., :, None] * H[..., None, :] / var
+        want = _general_update_kl(SPD[:, None], info, iota * H / var)
+        np.testing.assert_allclose(c + q * iota**2, want, rtol=1e-10, atol=1e-14)
+    assert np.all(c > 0) and np.all(q > 0)
+
+
+@pytest.mark.parametrize("W", [np.diag([0.01, 0.02]), np.array([[0.02, 0.006], [0.006, 0.01]])])
+def test_closed_form_stereo_kl_matches_the_general_update(W):
+    """c + ξᵀEξ against the update with Λ = n·W⁻¹, η = W⁻¹ξ, for one and three looks."""
+    counts = np.array([1.0, 3.0])
+    c, E = gaussian.stereo_update_kl(SPD, W, counts)
+    assert c.shape == (3, 2) and E.shape == (3, 2, 2, 2)
+    for xi in (np.zeros(2), np.array([0.05, -0.1]), np.array([-0.4, 0.3])):
+        info = counts[:, None, None] * np.linalg.inv(W)
+        want = _general_update_kl(SPD[:, None], info, np.linalg.solve(W, xi))
+        np.testing.assert_allclose(c + xi @ E @ xi, want, rtol=1e-10, atol=1e-14)
+    assert np.all(c > 0)
 
 
 def test_kl_divergence_against_monte_carlo():

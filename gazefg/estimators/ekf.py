@@ -89,7 +89,7 @@ class EkfBelief(BeliefBase):
         """The transitioned means (N, 2), ``F_s`` (2, 2) and each landmark's ``F_u Q F_uᵀ`` (N, 2, 2)."""
         moved = transition(means, v, omega, dt)
         F_s, F_u = transition_jacobians(means, v, omega, dt, moved)
-        Q = F_u @ effective_control_cov(v, omega, self.control_cov) @ np.swapaxes(F_u, -1, -2)
+        Q = F_u @ effective_control_cov(v, omega, self.control_cov) @ F_u.swapaxes(-1, -2)
         return moved, F_s, Q
 
     # --- the live belief -------------------------------------------------------------------------
@@ -121,6 +121,10 @@ class EkfBelief(BeliefBase):
                     f"EKF of landmark {obs.landmark + 1} became non-finite after a {obs.kind} "
                     f"observation {obs.value.tolist()} (noise {obs.noise.tolist()})"
                 )
+
+    @property
+    def n_landmarks(self) -> int:
+        return len(self._filters)
 
     def landmarks(self) -> tuple[np.ndarray, np.ndarray]:
         filters = self.filters

@@ -113,6 +113,10 @@ class JointBeliefBase(BeliefBase):
             self._robot_cache = (means, joint)
         return self._robot_cache
 
+    @property
+    def n_landmarks(self) -> int:
+        return len(self.robot_frame()[0])
+
     def landmarks(self) -> tuple[np.ndarray, np.ndarray]:
         means, joint = self.robot_frame()
         n = len(means)

@@ -195,7 +195,7 @@ class SmootherBelief(JointBeliefBase):
                  control_cov: np.ndarray = PAPER_CONTROL_COV, lag: int | None = None):
         means, covs = as_prior(prior_means, prior_covs)
         self.control_cov = check_control_cov(control_cov)
-        self.n_landmarks = len(means)
+        self._n_landmarks = len(means)
         self._graph = _Graph(_check_lag(lag))  # the lag lives there: the graph is what it configures
         self._graph.users.add(self)
         self._pose = 0  # index k of the current pose X(k), also its timestamp (steps)
@@ -216,6 +216,10 @@ class SmootherBelief(JointBeliefBase):
         return self.summary.x, self.summary.P
 
     # --- the live belief -------------------------------------------------------------------------
+    @property
+    def n_landmarks(self) -> int:
+        return self._n_landmarks
+
     def predict(self, control: Control, dt: float) -> None:
         v, omega = control
         if v == 0.0 and omega == 0.0:
@@ -237,14 +241,14 @@ class SmootherBelief(JointBeliefBase):
     def update(self, observations: Sequence[Observation]) -> None:
         if not observations:
             return
-        check_landmarks(observations, self.n_landmarks)
+        check_landmarks(observations, self._n_landmarks)
         factors, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         stamps: dict[int, float] = {}
         for factor, k, initial in self._queued:
             factors.add(factor)
             values.insert(X(k), initial)
             stamps[X(k)] = float(k)
-        for j in range(self.n_landmarks):
+        for j in range(self._n_landmarks):
             stamps[L(j)] = float(self._pose)
         self._add_observations(factors, observations)
         graph = self._writable_graph()
@@ -253,7 +257,7 @@ class SmootherBelief(JointBeliefBase):
         except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException and kin
             raise EstimatorError(f"the smoother's update failed at step {self._pose}: {exc}") from None
         self._queued = []
-        state, cov = graph.moments(X(self._pose), self.n_landmarks)
+        state, cov = graph.moments(X(self._pose), self._n_landmarks)
         if not (np.all(np.isfinite(state)) and np.all(np.isfinite(cov))):
             raise EstimatorError(f"the smoother's estimate became non-finite at step {self._pose}")
         self.summary.x, self.summary.P = state, cov

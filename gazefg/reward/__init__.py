@@ -24,4 +24,7 @@ def total_reward(
     gain_current: np.ndarray, gain_next: np.ndarray, changed: np.ndarray, weights: RewardWeights
 ) -> np.ndarray:
     """The reward of each mode: ``γ·I_cur + ξ·I_next − ζ·changed`` (arrays over modes, nats)."""
-    return weights.gamma * np.asarray(gain_current) + weights.xi * np.asarray(gain_next) - weights.zeta * np.asarray(changed)
+    scores = weights.gamma * np.asarray(gain_current)
+    scores += weights.xi * np.asarray(gain_next)
+    scores -= weights.zeta * np.asarray(changed)
+    return scores

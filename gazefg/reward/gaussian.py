@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["inv", "logdet", "cholesky", "kl_shift_terms", "kl_of_shift", "information_update_kl_2d"]
+__all__ = ["inv", "logdet", "cholesky", "kl_shift_terms", "kl_of_shift", "bearing_update_kl", "stereo_update_kl"]
 
 _EYE2 = np.eye(2)
+_ADJUGATE_SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])
 
 
 def inv(A: np.ndarray) -> np.ndarray:
@@ -77,31 +78,47 @@ def kl_of_shift(const: np.ndarray, p_inv: np.ndarray, shift: np.ndarray) -> np.n
     return const + 0.5 * np.sum((shift[..., None, :] @ p_inv)[..., 0, :] * shift, axis=-1)
 
 
-def information_update_kl_2d(cov: np.ndarray, info: np.ndarray) -> np.ndarray:
-    """KL terms of 2-D Gaussian priors updated in information form, in closed form.
+def bearing_update_kl(cov: np.ndarray, jacobian: np.ndarray, var: float) -> tuple[np.ndarray, np.ndarray]:
+    """KL terms of 2-D Gaussian priors after one scalar observation (a bearing), in closed form.
 
-    For each prior Σ (..., 2, 2) and added information Λ (..., V, 2, 2): the posterior
-    ``Σ_post = (Σ⁻¹ + Λ)⁻¹``, the mean-free part ``c`` of KL(post ‖ prior) (:func:`kl_shift_terms`)
-    and ``B = Σ_post Σ⁻¹ Σ_post``, so that a draw whose information vector is η (the posterior mean
-    moves by ``Σ_post η``) has ``KL = c + ½·ηᵀ B η``.
+    For a prior Σ (L, 2, 2) and an observation ``z = h(x) + noise`` linearised at the mean with
+    Jacobian H (L, U, 2), noise variance σ²: let ``β = HΣHᵀ/σ²``. The update adds ``Λ = HᵀH/σ²`` and
+    ``η = ι·Hᵀ/σ²`` for an innovation ι; then ``det(I + ΣΛ) = 1 + β``, ``Σ_post Hᵀ = ΣHᵀ/(1 + β)``,
+    and KL(posterior ‖ prior) = ``c + q·ι²`` with
 
-    With ``A = I + ΣΛ``: ``Σ_post = A⁻¹Σ``, ``ln det Σ − ln det Σ_post = ln det A``,
-    ``tr(Σ⁻¹Σ_post) = tr A⁻¹ = tr A / det A`` and ``B = A⁻¹Σ_post`` — three tiny matmuls and one
-    closed-form inverse, because the reward calls this on a handful of matrices, where numpy's
-    per-call overhead is the whole cost.
+        c = ½·(ln(1 + β) − β/(1 + β)),    q = ½·β / (σ²·(1 + β)²).
 
     Returns:
-        shape (..., V, 4): ``c, B₀₀, B₀₁, B₁₁``.
+        ``c`` (L, U), nats, and ``q`` (L, U), nats/rad².
     """
-    cov = np.asarray(cov, dtype=float)[..., None, :, :]
-    A = cov @ info
-    A += _EYE2
-    a, b, c, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
-    det = a * d - b * c
-    A_inv = np.empty_like(A)
-    A_inv[..., 0, 0], A_inv[..., 0, 1], A_inv[..., 1, 0], A_inv[..., 1, 1] = d / det, -b / det, -c / det, a / det
-    B = A_inv @ (A_inv @ cov)
-    out = np.empty(det.shape + (4,))
-    out[..., 0] = 0.5 * ((a + d) / det - 2.0 + np.log(det))
-    out[..., 1], out[..., 2], out[..., 3] = B[..., 0, 0], B[..., 0, 1], B[..., 1, 1]
-    return out
+    beta = ((jacobian @ cov)[..., None, :] @ jacobian[..., :, None])[..., 0, 0]
+    beta /= var
+    grow = beta + 1.0
+    ratio = beta / grow
+    return 0.5 * (np.log(grow) - ratio), (0.5 / var) * ratio / grow
+
+
+def stereo_update_kl(cov: np.ndarray, noise_cov: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """KL terms of 2-D Gaussian priors after n direct looks at the point, in closed form.
+
+    For a prior Σ (L, 2, 2) and n looks ``z_i = x + noise`` with noise W (2, 2): the update adds
+    ``Λ = n·W⁻¹`` and ``η = W⁻¹ξ``, ξ the sum of the n innovations ``z_i − μ``. With
+    ``D = W + nΣ``: ``det(I + ΣΛ) = det D / det W``, ``tr (I + ΣΛ)⁻¹ = tr(W D⁻¹)`` and the posterior
+    mean moves by ``Σ D⁻¹ ξ``, so KL(posterior ‖ prior) = ``c + ξᵀ E ξ`` with
+
+        c = ½·(tr(W D⁻¹) − 2 + ln(det D / det W)),    E = ½·D⁻¹ Σ D⁻¹.
+
+    Args:
+        counts: the numbers of looks n, shape (S,).
+    Returns:
+        ``c`` (L, S), nats, and ``E`` (L, S, 2, 2), nats/m².
+    """
+    cov = np.asarray(cov, dtype=float)[:, None]  # (L, 1, 2, 2)
+    D = counts[:, None, None] * cov + noise_cov  # (L, S, 2, 2), symmetric
+    det = D[..., 0, 0] * D[..., 1, 1] - D[..., 0, 1] * D[..., 1, 0]
+    D_inv = D[..., ::-1, ::-1] * _ADJUGATE_SIGNS  # adj D = [[d, −b], [−c, a]] (transposed: D is symmetric)
+    trace = D_inv.reshape(D.shape[:-2] + (4,)) @ noise_cov.reshape(4)  # tr(W adj D)
+    D_inv /= det[..., None, None]
+    trace /= det
+    det /= noise_cov[0, 0] * noise_cov[1, 1] - noise_cov[0, 1] * noise_cov[1, 0]
+    return 0.5 * (trace - 2.0 + np.log(det)), 0.5 * (D_inv @ cov @ D_inv)

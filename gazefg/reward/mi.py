@@ -22,39 +22,74 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
 from ..models import wrap_angle
 from ..rig import Rig
-from .gaussian import cholesky, information_update_kl_2d
+from .gaussian import bearing_update_kl, cholesky, stereo_update_kl
 
 __all__ = ["HypotheticalObservations", "hypothetical_observations", "draw_positions", "landmark_kl_samples",
            "landmark_information_gains"]
 
 
-@dataclass(frozen=True, eq=False)
-class HypotheticalObservations:
-    """What each drawn landmark position would yield in its mode, in information form.
+class HypotheticalObservations(NamedTuple):
+    """What each drawn landmark position would yield in its mode.
 
     Every draw yields one *observation set* — its column: 0 = nothing; ``1 + u`` = a bearing from
     the u-th distinct camera position (U of them; the paper's cameras all sit at the origin: U = 1);
     ``1 + U + s`` = ``pair_counts[s]`` stereo points. Linearised at the belief mean as the EKF does,
     a set adds ``Λ`` to the inverse covariance and ``η = Hᵀ R⁻¹ (z − h(μ))`` to the information
-    vector; the posterior mean moves by ``Σ_post η``.
+    vector (:attr:`info_matrix`, :attr:`info_vector`); the posterior mean moves by ``Σ_post η``.
+    A draw's η is kept in factors: a bearing's ``ι·Hᵀ/σβ²`` with ι its innovation, or n stereo points'
+    ``W⁻¹ξ`` with ξ the sum of their n innovations ``z_i − μ``.
 
     Attributes:
         column: shape (L, K, M) int — each draw's observation set.
-        info_matrix: Λ of every column, shape (L, 1 + U + S, 2, 2), m⁻²; column 0 is zero.
-        info_vector: η of each draw's own set, shape (L, K, M, 2), m⁻¹; zero where nothing is seen.
+        bearing_jacobian: H of a bearing from each camera position at the belief mean, shape
+            (L, U, 2), rad/m.
+        innovation: each draw's wrapped bearing innovation ι, shape (L, K, M), rad; it counts only
+            where the draw's column is a bearing.
+        stereo_sum: ξ of each draw, components first: shape (2, L, K, M), m; zero off stereo columns.
+        pairs: the stereo pair count n of every column, shape (1 + U + S,); 0 off stereo columns.
+        stereo_cov: W, shape (2, 2), m².
+        bearing_var: σβ², rad².
     """
 
     column: np.ndarray
-    info_matrix: np.ndarray
-    info_vector: np.ndarray
+    bearing_jacobian: np.ndarray
+    innovation: np.ndarray
+    stereo_sum: np.ndarray
+    pairs: np.ndarray
+    stereo_cov: np.ndarray
+    bearing_var: float
+
+    def _bearing_info(self) -> np.ndarray:
+        """``Hᵀ/σβ²`` of every column, (L, 1 + U + S, 2); zero off the bearing columns."""
+        L, U, _ = self.bearing_jacobian.shape
+        out = np.zeros((L, len(self.pairs), 2))
+        out[:, 1 : 1 + U] = self.bearing_jacobian / self.bearing_var
+        return out
+
+    @property
+    def info_matrix(self) -> np.ndarray:
+        """Λ of every column, shape (L, 1 + U + S, 2, 2), m⁻²; column 0 is zero."""
+        L, U, _ = self.bearing_jacobian.shape
+        out = np.multiply.outer(np.ones(L), np.multiply.outer(self.pairs, np.linalg.inv(self.stereo_cov)))
+        h = self.bearing_jacobian
+        out[:, 1 : 1 + U] = h[..., :, None] * h[..., None, :] / self.bearing_var
+        return out
+
+    @property
+    def info_vector(self) -> np.ndarray:
+        """η of each draw's own set, shape (L, K, M, 2), m⁻¹; zero where nothing is seen."""
+        lane = np.arange(len(self.column))[:, None, None]
+        return (self.innovation[..., None] * self._bearing_info()[lane, self.column]
+                + np.moveaxis(self.stereo_sum, 0, -1) @ np.linalg.inv(self.stereo_cov).T)
 
 
-_TURN = np.array([-1.0, 1.0])  # (dy, dx) · _TURN = (−dy, dx)
+_TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (dx, dy) @ _TURN = (−dy, dx)
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,23 +97,23 @@ class _RigConstants:
     """What the reward needs of a rig on every call, computed once per rig."""
 
     origins: np.ndarray  # (U, 2): the distinct camera positions bearings are measured from
+    centred: bool  # one camera position, the robot's origin
     powers: np.ndarray  # (C,): 2**c, to turn "which cameras see it" into one integer code
     column_by_code: np.ndarray  # (2**C,): observation set of each code
-    bearing_scale: np.ndarray  # (1 + U + S,) float: 1/σβ² for bearing columns, 0 elsewhere
     origin_of: np.ndarray  # (1 + U + S,) int: the origin of a bearing column (0 elsewhere)
-    pairs_of: np.ndarray  # (1 + U + S,) float: the stereo pair count of a column (0 elsewhere)
-    stereo_w_inv: np.ndarray  # (2, 2): W⁻¹
-    stereo_w_inv_chol: np.ndarray  # (2, 2): W⁻¹·chol(W)
-    stereo_diag: tuple[np.ndarray, np.ndarray] | None  # the diagonals (2,) of both when W is diagonal
-    info_template: np.ndarray  # (1, 1 + U + S, 2, 2): n·W⁻¹ in the stereo columns, zero elsewhere
+    pairs_of: np.ndarray  # (1 + U + S,) float: the stereo pair count n of a column (0 elsewhere)
+    root_pairs_chol: np.ndarray  # (2, 2, 1 + U + S): √n·C, C = chol(W), for every column
+    correlated: bool  # C₁₀ ≠ 0
+    bearing_std: float  # σβ, rad
     # A centred rig whose cameras share one range sees by direction alone: between consecutive cone
-    # edges (``breaks``, sorted, rad) every mode's observation set is fixed (``sector_columns``,
-    # (len(breaks) + 1, M); row i holds for directions in (breaks[i−1], breaks[i]], rows 0 and last for
-    # the sector across ±π), so one arctan2 and one search replace a cone test per camera and mode.
+    # edges every mode's observation set is fixed, so one arctan2 and one search replace a cone test
+    # per camera and mode. With B sorted edges, sector i of mode m holds directions in (edge[i−1],
+    # edge[i]] (sectors 0 and B: across ±π); its observation set is ``sector_columns[m·(B + 1) + i]``,
+    # and that index is where ``direction + 4π·m`` falls among ``breaks``: the edges of every mode
+    # shifted by 4π·m, each mode's run closed by a sentinel at 2π + 4π·m.
     breaks: np.ndarray | None
     sector_columns: np.ndarray | None
     range_sq: float  # r_max², m² (used with ``breaks`` only)
-    mode_order: np.ndarray  # (M,): 0 … M − 1
 
 
 @lru_cache(maxsize=16)
@@ -96,16 +131,11 @@ def _constants(rig: Rig) -> _RigConstants:
         n = len(seen)
         by_code[code] = 1 + camera_origin[seen[0]] if n == 1 else 1 + U + pair_counts.index(n * (n - 1) // 2)
     columns = 1 + U + len(pair_counts)
-    bearing_scale = np.zeros(columns)
-    bearing_scale[1 : 1 + U] = 1.0 / rig.bearing_var
     origin_of = np.zeros(columns, dtype=np.intp)
     origin_of[1 : 1 + U] = np.arange(U)
     pairs_of = np.zeros(columns)
     pairs_of[1 + U :] = pair_counts
-    w_inv = np.linalg.inv(rig.stereo_cov)
-    w_inv_chol = w_inv @ np.linalg.cholesky(rig.stereo_cov)
-    template = np.zeros((1, columns, 2, 2))
-    template[0, 1 + U :] = np.multiply.outer(np.array(pair_counts, dtype=float), w_inv)
+    chol = np.linalg.cholesky(rig.stereo_cov)
     centred = bool(U == 1 and not origins.any())
     ranges = {c.range_m for c in rig.cameras}
     breaks = sectors = None
@@ -115,12 +145,12 @@ def _constants(rig: Rig) -> _RigConstants:
         across = wrap_angle(breaks[-1] + (2.0 * np.pi - (breaks[-1] - breaks[0])) / 2.0)  # inside the ±π sector
         middle = np.concatenate(([across], (breaks[:-1] + breaks[1:]) / 2.0, [across]))
         probe = 0.5 * min(ranges) * np.column_stack((np.cos(middle), np.sin(middle)))[:, None, :]
-        sectors = by_code[rig.visible_per_mode(probe) @ powers]  # the rig's own cone test
-    diagonal = rig.stereo_cov[0, 1] == 0 and rig.stereo_cov[1, 0] == 0
+        sectors = by_code[rig.visible_per_mode(probe) @ powers].T.reshape(-1)  # the rig's own cone test
+        runs = np.append(breaks, 2.0 * np.pi)
+        breaks = np.concatenate([runs + MODE_SHIFT * m for m in range(len(rig.mode_names))])
     return _RigConstants(
-        origins, powers, by_code, bearing_scale, origin_of, pairs_of, w_inv, w_inv_chol,
-        (np.diag(w_inv).copy(), np.diag(w_inv_chol).copy()) if diagonal else None, template, breaks, sectors,
-        min(ranges) ** 2, np.arange(len(rig.mode_names)),
+        origins, centred, powers, by_code, origin_of, pairs_of, np.multiply.outer(chol, np.sqrt(pairs_of)), bool(chol[1, 0]),
+        float(np.sqrt(rig.bearing_var)), breaks, sectors, min(ranges) ** 2,
     )
 
 
@@ -128,10 +158,24 @@ def draw_positions(means: np.ndarray, covs: np.ndarray, n_modes: int, samples: i
                    rng: np.random.Generator) -> np.ndarray:
     """K independent draws per landmark and mode from N(μ, Σ): shape (L, K, M, 2)."""
     L = len(means)
-    n = rng.standard_normal((L, samples * n_modes, 2))
-    chol = cholesky(covs)[:, None]  # (L, 1, 2, 2); by columns: numpy's matmul is slow on tiny matrices
-    out = means[:, None, :] + n[..., :1] * chol[..., 0] + n[..., 1:] * chol[..., 1]
-    return out.reshape(L, samples, n_modes, 2)
+    draws = rng.standard_normal((L, samples * n_modes, 2)) @ cholesky(covs).swapaxes(-1, -2)
+    draws += means[:, None, :]
+    return draws.reshape(L, samples, n_modes, 2)
+
+
+MODE_SHIFT = 4.0 * np.pi  # separates the modes' runs of cone edges (see _RigConstants)
+
+
+@lru_cache(maxsize=64)
+def _grid(L: int, K: int, M: int, V: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each draw's landmark l, its mode's shift 4π·m and its table offset l·V, each (L, K, M):
+    per-landmark and per-mode values are gathered or added onto the draws with these, because
+    numpy's broadcasting costs three times a plain elementwise operation on arrays this small."""
+    lane, _, mode = np.indices((L, K, M), dtype=np.intp)
+    grids = (lane, MODE_SHIFT * mode, V * lane)
+    for a in grids:
+        a.setflags(write=False)
+    return grids
 
 
 def hypothetical_observations(
@@ -147,50 +191,58 @@ def hypothetical_observations(
         rng: source of the observation noise (drawn after the caller's position draws): a bearing
             noise (L, K, M) and a stereo noise (L, K, M, 2) per draw, whatever it yields.
     """
+    # Written per component on contiguous (L, K, M) arrays: on arrays this small numpy's per-call
+    # overhead is the whole cost, and strided or broadcast operands cost two to three times more.
     L, K, M, _ = draws.shape
     const = _constants(rig)
     U = len(const.origins)
-    x, y = draws[..., 0], draws[..., 1]
+    lane, shift, _ = _grid(L, K, M, len(const.pairs_of))
+    xy = draws.transpose(3, 0, 1, 2).copy()  # (2, L, K, M)
+    x, y = xy[0], xy[1]
     if const.breaks is not None:
         direction = np.arctan2(y, x)  # (L, K, M), also each draw's bearing
-        column = const.sector_columns[np.searchsorted(const.breaks, direction), const.mode_order]
-        column = np.where(x * x + y * y <= const.range_sq, column, 0)
+        column = const.sector_columns[const.breaks.searchsorted(direction + shift)]
+        r2 = x * x
+        r2 += y * y
+        column[r2 > const.range_sq] = 0
     else:
         column = const.column_by_code[rig.visible_per_mode(draws) @ const.powers]  # (L, K, M)
 
     # Bearings: H = [−dy, dx]/‖d‖² at the mean (models.bearing_jacobian), the innovation wrapped.
-    # Written per component, and gathered per draw only when the cameras sit at several places:
-    # numpy's batched matmul and fancy indexing cost more than the arithmetic on these tiny arrays.
-    d = means[:, None, :] - const.origins  # (L, U, 2)
-    r2 = np.maximum(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1], 1e-12)
-    h = d[..., ::-1] * (_TURN / r2[..., None])  # (L, U, 2): [−dy, dx]/‖d‖²
-    info = const.info_template.repeat(L, axis=0)  # (L, 1 + U + S, 2, 2): stereo columns filled
-    info[:, 1 : 1 + U] = h[..., :, None] * (h[..., None, :] / rig.bearing_var)
+    d = means[:, None, :] if const.centred else means[:, None, :] - const.origins  # (L, U, 2)
+    jacobian = d @ _TURN  # [−dy, dx]
+    jacobian /= np.maximum(d[..., None, :] @ d[..., :, None], 1e-12)[..., 0]  # ‖d‖²
     predicted = np.arctan2(d[..., 1], d[..., 0])  # (L, U)
-    noise = np.sqrt(rig.bearing_var) * rng.standard_normal((L, K, M))
-    if U == 1:  # broadcast the one origin's prediction and H over the draws
-        at_mean, h_of = predicted[:, :1, None], h[:, None]
+    noise = rng.standard_normal((L, K, M))
+    noise *= const.bearing_std
+    if U == 1:
         if const.breaks is None:
             direction = np.arctan2(y - const.origins[0, 1], x - const.origins[0, 0])
+        noise -= predicted[:, 0][lane]
     else:
-        lane = np.arange(L)[:, None, None]
         origin = const.origin_of[column]  # (L, K, M): each draw's bearing origin
-        at_mean, h_of = predicted[lane, origin], h[lane, origin]
         direction = np.arctan2(y - const.origins[origin, 1], x - const.origins[origin, 0])
-    innovation = wrap_angle(direction + noise - at_mean)
-    along = (const.bearing_scale[column] * innovation)[..., None] * h_of  # (L, K, M, 2)
+        noise -= predicted.reshape(-1)[U * lane + origin]
+    noise += direction
+    innovation = wrap_angle(noise, out=noise)
 
-    # Stereo: n looks with noise W each carry exactly the information of their average, one look with
-    # noise W/n: Λ = n·W⁻¹ and η = n·W⁻¹(z̄ − μ) with z̄ = x + chol(W/n)·ν. n = 0 off stereo columns.
+    # Stereo: n looks z_i = x + C·ν_i (C = chol(W)) sum to ξ = n·(x − μ) + √n·C·ν (ν standard normal),
+    # exactly the information of n separate looks: Λ = n·W⁻¹, η = W⁻¹ξ. n = 0 off stereo columns.
     nu = rng.standard_normal((L, K, M, 2))
-    n = const.pairs_of[column][..., None]
-    error = draws - means[:, None, None, :]
-    if const.stereo_diag is not None:  # the usual W = diag(σx², σy²): elementwise, no matmul
-        w_inv, w_inv_chol = const.stereo_diag
-        along += n * (w_inv * error) + np.sqrt(n) * (w_inv_chol * nu)
-    else:
-        along += n * (error @ const.stereo_w_inv.T) + np.sqrt(n) * (nu @ const.stereo_w_inv_chol.T)
-    return HypotheticalObservations(column, info, along)
+    nu_x, nu_y = nu[..., 0], nu[..., 1]
+    n = const.pairs_of[column]
+    stereo_sum = np.empty_like(xy)
+    sx, sy = stereo_sum[0], stereo_sum[1]
+    np.subtract(x, means[:, 0][lane], out=sx)
+    sx *= n
+    sx += nu_x * const.root_pairs_chol[0, 0][column]
+    np.subtract(y, means[:, 1][lane], out=sy)
+    sy *= n
+    sy += nu_y * const.root_pairs_chol[1, 1][column]
+    if const.correlated:
+        sy += nu_x * const.root_pairs_chol[1, 0][column]
+    return HypotheticalObservations(column, jacobian, innovation, stereo_sum, const.pairs_of, rig.stereo_cov,
+                                    rig.bearing_var)
 
 
 def landmark_kl_samples(
@@ -198,9 +250,10 @@ def landmark_kl_samples(
 ) -> np.ndarray:
     """Per-draw KL(posterior ‖ prior) of independent 2-D landmark beliefs, for every mode.
 
-    With the posterior mean shifted by ``δ = Σ_post η``, the KL of each draw is
-    ``c_v + ½·ηᵀ (Σ_post Σ⁻¹ Σ_post) η`` with ``c_v`` the mean-free part: one small matrix per
-    (landmark, observation set), then a quadratic form per draw.
+    Each draw's KL is ``c + q·ι²`` if it yields a bearing with innovation ι, ``c + ξᵀEξ`` if it
+    yields stereo points summing to ξ, and 0 if nothing (:func:`~gazefg.reward.gaussian.bearing_update_kl`,
+    :func:`~gazefg.reward.gaussian.stereo_update_kl`): a few numbers per (landmark, observation set),
+    then a quadratic form per draw.
 
     Args:
         means: belief means (L, 2), robot frame, m.
@@ -214,13 +267,31 @@ def landmark_kl_samples(
     """
     means = np.asarray(means, dtype=float)
     covs = np.asarray(covs, dtype=float)
-    draws = draw_positions(means, covs, len(rig.mode_names), samples, rng)
+    L, M = len(means), len(rig.mode_names)
+    draws = draw_positions(means, covs, M, samples, rng)
     hyp = hypothetical_observations(rig, means, draws, rng)
-    table = information_update_kl_2d(covs, hyp.info_matrix)  # (L, 1 + V, 4): c, B₀₀, B₀₁, B₁₁
-    table[:, 0] = 0.0  # column 0, nothing seen: exactly no information, not the closed form's rounding
-    g = table[np.arange(len(means))[:, None, None], hyp.column]  # (L, K, M, 4); column 0 gives 0
-    ex, ey = hyp.info_vector[..., 0], hyp.info_vector[..., 1]
-    return g[..., 0] + 0.5 * (g[..., 1] * ex * ex + 2.0 * g[..., 2] * ex * ey + g[..., 3] * ey * ey)
+    U, V = hyp.bearing_jacobian.shape[1], len(hyp.pairs)
+    # table[:, l, v]: c, q, E₀₀, 2E₀₁, E₁₁ of landmark l's observation set v; column 0 (nothing) is zero.
+    table = np.zeros((5, L, V))
+    table[0, :, 1 : 1 + U], table[1, :, 1 : 1 + U] = bearing_update_kl(covs, hyp.bearing_jacobian, rig.bearing_var)
+    table[0, :, 1 + U :], E = stereo_update_kl(covs, rig.stereo_cov, hyp.pairs[1 + U :])
+    table[2, :, 1 + U :], table[3, :, 1 + U :], table[4, :, 1 + U :] = E[..., 0, 0], 2.0 * E[..., 0, 1], E[..., 1, 1]
+    # Read at each draw's flat index l·V + column: one gather per table, contiguous results.
+    at = hyp.column + _grid(L, samples, M, V)[2]
+    c, q, e00, e01, e11 = table.reshape(5, -1).take(at, axis=1)
+    sx, sy = hyp.stereo_sum[0], hyp.stereo_sum[1]
+    e00 *= sx
+    e01 *= sy
+    e00 += e01
+    e00 *= sx  # E₀₀ξx² + 2E₀₁ξxξy
+    e11 *= sy
+    e11 *= sy
+    e00 += e11
+    q *= hyp.innovation
+    q *= hyp.innovation
+    e00 += q
+    e00 += c
+    return e00
 
 
 def landmark_information_gains(

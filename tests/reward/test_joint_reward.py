@@ -54,6 +54,7 @@ def _dense_reference(means, cov, targets, rig, samples, rng, lift=None):
     draws = (means.reshape(-1) + normal).reshape(samples, n_modes, n, 2).transpose(2, 0, 1, 3)
     hyp = hypothetical_observations(rig, means, draws, rng)
     prior_info = np.linalg.inv(cov)
+    info_matrix, info_vector = hyp.info_matrix, hyp.info_vector
     out = np.zeros((len(targets), samples, n_modes))
     for k in range(samples):
         for m in range(n_modes):
@@ -62,8 +63,8 @@ def _dense_reference(means, cov, targets, rig, samples, rng, lift=None):
             for j in range(n):
                 col = hyp.column[j, k, m]
                 if col:
-                    lam[2 * j:2 * j + 2, 2 * j:2 * j + 2] = hyp.info_matrix[j, col]
-                    eta[2 * j:2 * j + 2] = hyp.info_vector[j, k, m]
+                    lam[2 * j:2 * j + 2, 2 * j:2 * j + 2] = info_matrix[j, col]
+                    eta[2 * j:2 * j + 2] = info_vector[j, k, m]
             if not lam.any():
                 continue
             if lift is None:
