@@ -16,6 +16,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from .belief import Belief
 from .errors import EstimatorError
 from .models import angle_residual, bearing, bearing_jacobian
+from .policy import Policy
 from .rig import Rig
 from .types import Control, Observation
 from .world import Truth, World
@@ -151,7 +152,7 @@ def check_estimator(make: Callable[[np.ndarray, np.ndarray], Belief], rig: Rig |
         _fail("update()", "an observation of an unknown landmark was accepted silently")
 
 
-def check_policy(make: Callable[[], "Policy"], rig: Rig | None = None) -> None:
+def check_policy(make: Callable[[], Policy], rig: Rig | None = None) -> None:
     """Check that ``make()`` builds a conforming :class:`~gazefg.policy.Policy`: seeded determinism,
     a mode of the rig, reward terms of the right shape when it reports them, and the belief untouched."""
     from .estimators import make_estimator

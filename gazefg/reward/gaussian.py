@@ -11,7 +11,6 @@ import numpy as np
 
 __all__ = ["inv", "logdet", "cholesky", "kl_shift_terms", "kl_of_shift", "bearing_update_kl", "stereo_update_kl"]
 
-_EYE2 = np.eye(2)
 _ADJUGATE_SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])
 
 

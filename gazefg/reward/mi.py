@@ -53,7 +53,7 @@ class HypotheticalObservations(NamedTuple):
             where the draw's column is a bearing.
         stereo_sum: ξ of each draw, components first: shape (2, L, K, M), m; zero off stereo columns.
         pairs: the stereo pair count n of every column, shape (1 + U + S,); 0 off stereo columns.
-        stereo_cov: W, shape (2, 2), m².
+        stereo_info: W⁻¹, shape (2, 2), m⁻².
         bearing_var: σβ², rad².
     """
 
@@ -62,7 +62,7 @@ class HypotheticalObservations(NamedTuple):
     innovation: np.ndarray
     stereo_sum: np.ndarray
     pairs: np.ndarray
-    stereo_cov: np.ndarray
+    stereo_info: np.ndarray
     bearing_var: float
 
     def _bearing_info(self) -> np.ndarray:
@@ -76,7 +76,7 @@ class HypotheticalObservations(NamedTuple):
     def info_matrix(self) -> np.ndarray:
         """Λ of every column, shape (L, 1 + U + S, 2, 2), m⁻²; column 0 is zero."""
         L, U, _ = self.bearing_jacobian.shape
-        out = np.multiply.outer(np.ones(L), np.multiply.outer(self.pairs, np.linalg.inv(self.stereo_cov)))
+        out = np.multiply.outer(np.ones(L), np.multiply.outer(self.pairs, self.stereo_info))
         h = self.bearing_jacobian
         out[:, 1 : 1 + U] = h[..., :, None] * h[..., None, :] / self.bearing_var
         return out
@@ -86,7 +86,7 @@ class HypotheticalObservations(NamedTuple):
         """η of each draw's own set, shape (L, K, M, 2), m⁻¹; zero where nothing is seen."""
         lane = np.arange(len(self.column))[:, None, None]
         return (self.innovation[..., None] * self._bearing_info()[lane, self.column]
-                + np.moveaxis(self.stereo_sum, 0, -1) @ np.linalg.inv(self.stereo_cov).T)
+                + np.moveaxis(self.stereo_sum, 0, -1) @ self.stereo_info.T)
 
 
 _TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (dx, dy) @ _TURN = (−dy, dx)
@@ -103,6 +103,7 @@ class _RigConstants:
     origin_of: np.ndarray  # (1 + U + S,) int: the origin of a bearing column (0 elsewhere)
     pairs_of: np.ndarray  # (1 + U + S,) float: the stereo pair count n of a column (0 elsewhere)
     root_pairs_chol: np.ndarray  # (2, 2, 1 + U + S): √n·C, C = chol(W), for every column
+    stereo_info: np.ndarray  # (2, 2): W⁻¹
     correlated: bool  # C₁₀ ≠ 0
     bearing_std: float  # σβ, rad
     # A centred rig whose cameras share one range sees by direction alone: between consecutive cone
@@ -149,7 +150,8 @@ def _constants(rig: Rig) -> _RigConstants:
         runs = np.append(breaks, 2.0 * np.pi)
         breaks = np.concatenate([runs + MODE_SHIFT * m for m in range(len(rig.mode_names))])
     return _RigConstants(
-        origins, centred, powers, by_code, origin_of, pairs_of, np.multiply.outer(chol, np.sqrt(pairs_of)), bool(chol[1, 0]),
+        origins, centred, powers, by_code, origin_of, pairs_of, np.multiply.outer(chol, np.sqrt(pairs_of)), np.linalg.inv(rig.stereo_cov),
+        bool(chol[1, 0]),
         float(np.sqrt(rig.bearing_var)), breaks, sectors, min(ranges) ** 2,
     )
 
@@ -241,7 +243,7 @@ def hypothetical_observations(
     sy += nu_y * const.root_pairs_chol[1, 1][column]
     if const.correlated:
         sy += nu_x * const.root_pairs_chol[1, 0][column]
-    return HypotheticalObservations(column, jacobian, innovation, stereo_sum, const.pairs_of, rig.stereo_cov,
+    return HypotheticalObservations(column, jacobian, innovation, stereo_sum, const.pairs_of, const.stereo_info,
                                     rig.bearing_var)
 
 
