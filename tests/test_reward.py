@@ -31,7 +31,7 @@ def _general_update_kl(prior: np.ndarray, info: np.ndarray, info_vector: np.ndar
 
 
 def test_closed_form_bearing_kl_matches_the_general_update():
-    """c + q·ι² against the update with Λ = HᵀH/σ², η = ι·Hᵀ/σ², for several Jacobians and innovations."""
+    """c + q·ι² against the update with Λ = HᵀH/σ², η = ι·Hᵀ/σ², for several Jacobians and ι."""
     H = np.array([[[-0.1, 0.5], [0.3, 0.2]], [[2.0, -1.0], [0.0, 0.4]], [[0.05, 0.0], [-0.7, -0.7]]])  # (L, U, 2)
     var = 0.05
     c, q = gaussian.bearing_update_kl(SPD, H, var)

@@ -15,7 +15,9 @@ The hypothetical observations are expressed in *information form* on the landmar
 position, linearised at the belief mean as the EKF does: observation set v adds ``Λ_v`` (2, 2) to the
 inverse covariance and, for a draw, ``η = Hᵀ R⁻¹ (z − h(μ))`` (2,) to the information vector. Every
 observation set then has the same shapes, so all are scored in one batch, and a joint estimator can
-lift ``Λ`` and ``η`` into its own state with its Jacobian.
+lift ``Λ`` and ``η`` into its own state with its Jacobian. For a landmark's own 2-D belief the KL
+needs only a few numbers per observation set and one quadratic form per draw
+(:func:`landmark_kl_samples`).
 """
 
 from __future__ import annotations
@@ -90,6 +92,7 @@ class HypotheticalObservations(NamedTuple):
 
 
 _TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (dx, dy) @ _TURN = (−dy, dx)
+_MODE_SHIFT = 4.0 * np.pi  # separates the modes' runs of cone edges (see _RigConstants)
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,11 +151,11 @@ def _constants(rig: Rig) -> _RigConstants:
         probe = 0.5 * min(ranges) * np.column_stack((np.cos(middle), np.sin(middle)))[:, None, :]
         sectors = by_code[rig.visible_per_mode(probe) @ powers].T.reshape(-1)  # the rig's own cone test
         runs = np.append(breaks, 2.0 * np.pi)
-        breaks = np.concatenate([runs + MODE_SHIFT * m for m in range(len(rig.mode_names))])
+        breaks = np.concatenate([runs + _MODE_SHIFT * m for m in range(len(rig.mode_names))])
     return _RigConstants(
-        origins, centred, powers, by_code, origin_of, pairs_of, np.multiply.outer(chol, np.sqrt(pairs_of)), np.linalg.inv(rig.stereo_cov),
-        bool(chol[1, 0]),
-        float(np.sqrt(rig.bearing_var)), breaks, sectors, min(ranges) ** 2,
+        origins, centred, powers, by_code, origin_of, pairs_of, np.multiply.outer(chol, np.sqrt(pairs_of)),
+        np.linalg.inv(rig.stereo_cov), bool(chol[1, 0]), float(np.sqrt(rig.bearing_var)), breaks, sectors,
+        min(ranges) ** 2,
     )
 
 
@@ -165,16 +168,13 @@ def draw_positions(means: np.ndarray, covs: np.ndarray, n_modes: int, samples: i
     return draws.reshape(L, samples, n_modes, 2)
 
 
-MODE_SHIFT = 4.0 * np.pi  # separates the modes' runs of cone edges (see _RigConstants)
-
-
 @lru_cache(maxsize=64)
 def _grid(L: int, K: int, M: int, V: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each draw's landmark l, its mode's shift 4π·m and its table offset l·V, each (L, K, M):
     per-landmark and per-mode values are gathered or added onto the draws with these, because
     numpy's broadcasting costs three times a plain elementwise operation on arrays this small."""
     lane, _, mode = np.indices((L, K, M), dtype=np.intp)
-    grids = (lane, MODE_SHIFT * mode, V * lane)
+    grids = (lane, _MODE_SHIFT * mode, V * lane)
     for a in grids:
         a.setflags(write=False)
     return grids
