@@ -6,6 +6,7 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from gazefg import Rig
+from gazefg.errors import EstimatorError
 from gazefg.reward import RewardWeights, landmark_information_gains, landmark_kl_samples, total_reward
 from gazefg.reward import gaussian
 from gazefg.rig import Camera
@@ -161,6 +162,25 @@ def test_landmark_out_of_every_cone_has_zero_gain(rig, rng):
     far = landmark_information_gains(np.array([[8.0, 0.0]]), np.eye(2)[None] * 0.01, rig, 200, rng)
     np.testing.assert_array_equal(behind, 0.0)
     np.testing.assert_array_equal(far, 0.0)
+
+
+@pytest.mark.parametrize("rig_name", ["paper", "offset-cameras"])
+@pytest.mark.parametrize(
+    "mean,cov",
+    [([np.nan, 0.0], np.eye(2)), ([np.inf, 1.0], np.eye(2)), ([1.0, 0.0], np.full((2, 2), np.nan)),
+     ([1.0, 0.0], [[1.0, 2.0], [2.0, 1.0]])],
+    ids=["nan-mean", "inf-mean", "nan-cov", "not-positive-definite"],
+)
+def test_a_belief_that_is_not_a_gaussian_is_a_clear_error(rig_name, mean, cov):
+    """Not a traceback from inside numpy (a NaN direction used to index past the cone table), nor
+    silent NaN gains for the policy to take the argmax of: one EstimatorError naming the landmark."""
+    rig = Rig.paper()
+    if rig_name == "offset-cameras":
+        rig = Rig(tuple(Camera(c.name, c.fov_rad, c.range_m, (0.1, 0.0)) for c in rig.cameras), rig.modes)
+    means = np.array([[2.0, 0.0], mean])
+    covs = np.array([np.eye(2) * 0.1, cov])
+    with np.errstate(invalid="ignore"), pytest.raises(EstimatorError, match=r"landmark\(s\) \[1\] \(of the 2 scored\)"):
+        landmark_information_gains(means, covs, rig, 10, np.random.default_rng(0))
 
 
 def test_bearing_gain_is_smaller_than_stereo_gain():

@@ -28,6 +28,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..errors import EstimatorError
 from ..models import wrap_angle
 from ..rig import Rig
 from .gaussian import bearing_update_kl, cholesky, stereo_update_kl
@@ -150,6 +151,7 @@ def _constants(rig: Rig) -> _RigConstants:
         middle = np.concatenate(([across], (breaks[:-1] + breaks[1:]) / 2.0, [across]))
         probe = 0.5 * min(ranges) * np.column_stack((np.cos(middle), np.sin(middle)))[:, None, :]
         sectors = by_code[rig.visible_per_mode(probe) @ powers].T.reshape(-1)  # the rig's own cone test
+        sectors = np.append(sectors, 0)  # a NaN direction searches past every edge: it sees nothing
         runs = np.append(breaks, 2.0 * np.pi)
         breaks = np.concatenate([runs + _MODE_SHIFT * m for m in range(len(rig.mode_names))])
     return _RigConstants(
@@ -299,5 +301,18 @@ def landmark_kl_samples(
 def landmark_information_gains(
     means: np.ndarray, covs: np.ndarray, rig: Rig, samples: int, rng: np.random.Generator
 ) -> np.ndarray:
-    """Monte-Carlo MI (nats) of every mode for independent 2-D landmark beliefs: shape (L, M)."""
-    return landmark_kl_samples(means, covs, rig, samples, rng).sum(axis=1) / samples  # = mean, without its overhead
+    """Monte-Carlo MI (nats) of every mode for independent 2-D landmark beliefs: shape (L, M).
+
+    Raises:
+        EstimatorError: if a landmark's mean or covariance is not finite or the covariance is not
+            positive definite (its draws, and so its gains, come out NaN).
+    """
+    gains = landmark_kl_samples(means, covs, rig, samples, rng).sum(axis=1) / samples  # = mean, without its overhead
+    if not np.isfinite(gains).all():
+        bad = np.flatnonzero(~np.isfinite(gains).all(axis=1))
+        raise EstimatorError(
+            f"the MI reward of landmark(s) {bad.tolist()} (of the {len(gains)} scored) is not finite: "
+            f"their belief is not a proper Gaussian (means {np.asarray(means)[bad].tolist()}, "
+            f"covariances {np.asarray(covs)[bad].tolist()})"
+        )
+    return gains
