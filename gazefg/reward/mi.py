@@ -79,7 +79,7 @@ class HypotheticalObservations(NamedTuple):
     def info_matrix(self) -> np.ndarray:
         """Λ of every column, shape (L, 1 + U + S, 2, 2), m⁻²; column 0 is zero."""
         L, U, _ = self.bearing_jacobian.shape
-        out = np.multiply.outer(np.ones(L), np.multiply.outer(self.pairs, self.stereo_info))
+        out = np.repeat((self.pairs[:, None, None] * self.stereo_info)[None], L, axis=0)  # n·W⁻¹
         h = self.bearing_jacobian
         out[:, 1 : 1 + U] = h[..., :, None] * h[..., None, :] / self.bearing_var
         return out
