@@ -56,12 +56,7 @@ class Belief(Protocol):
 
 
 class BeliefBase:
-    """Shared behaviour of estimators: the landmark count is read from :meth:`landmarks`, the one-mode
-    gain is a column of the all-modes gain."""
-
-    @property
-    def n_landmarks(self) -> int:
-        return len(self.landmarks()[0])
+    """Shared behaviour of estimators: the one-mode gain is a column of the all-modes gain."""
 
     def information_gains(
         self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator

@@ -112,7 +112,8 @@ def transition_jacobians(points: np.ndarray, v: float, omega: float, dt: float,
     F_s = np.array([[c, s], [-s, c]])
     F_u = np.empty(points.shape + (2,))
     # column 0: d/dv of −(Δx, Δy); column 1: d/dω of R(−ωdt)·l − (Δx, Δy)
-    F_u[..., 0] = (-dt * c, dt * s)
+    F_u[..., 0, 0] = -dt * c
+    F_u[..., 1, 0] = dt * s
     F_u[..., 1] = moved[..., ::-1] * (dt, -dt)
     return F_s, F_u
 

@@ -27,6 +27,18 @@ def test_transition_jacobian_vectorised_over_points():
         np.testing.assert_allclose(F_u[idx], models.transition_jacobians(pts[idx], 0.1, 0.2, 1.0)[1])
 
 
+def test_transition_and_its_jacobians_take_one_control_per_point():
+    """Arrays of controls broadcast against the points: each row as if moved with its own control."""
+    points = np.array([[2.0, 0.5], [-1.0, 3.0], [0.3, -0.2]])
+    v, omega = np.array([0.1, 0.0, 0.3]), np.array([0.05, -0.4, 0.0])
+    moved = models.transition(points, v, omega, 1.0)
+    _, F_u = models.transition_jacobians(points, v, omega, 1.0, moved)
+    for j in range(3):
+        np.testing.assert_allclose(moved[j], models.transition(points[j], float(v[j]), float(omega[j]), 1.0), atol=1e-15)
+        _, F_u_j = models.transition_jacobians(points[j], float(v[j]), float(omega[j]), 1.0)
+        np.testing.assert_allclose(F_u[j], F_u_j, atol=1e-15)
+
+
 @pytest.mark.parametrize("point,origin", [((2.0, 0.3), (0.0, 0.0)), ((-1.0, 2.0), (0.1, 0.05)), ((0.5, -3.0), (0.0, -0.15))])
 def test_measurement_jacobians_match_finite_differences(point, origin):
     num_b = central_difference(lambda p: np.atleast_1d(models.bearing(p, origin)), point)

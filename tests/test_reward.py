@@ -179,7 +179,7 @@ def test_a_belief_that_is_not_a_gaussian_is_a_clear_error(rig_name, mean, cov):
         rig = Rig(tuple(Camera(c.name, c.fov_rad, c.range_m, (0.1, 0.0)) for c in rig.cameras), rig.modes)
     means = np.array([[2.0, 0.0], mean])
     covs = np.array([np.eye(2) * 0.1, cov])
-    with np.errstate(invalid="ignore"), pytest.raises(EstimatorError, match=r"landmark\(s\) \[1\] \(of the 2 scored\)"):
+    with np.errstate(invalid="ignore"), pytest.raises(EstimatorError, match=r"landmark 2 is not finite"):
         landmark_information_gains(means, covs, rig, 10, np.random.default_rng(0))
 
 
@@ -205,3 +205,19 @@ def test_total_reward_in_one_place():
     w = RewardWeights(gamma=0.7, xi=0.3, zeta=0.01)
     r = total_reward(np.array([1.0, 2.0]), np.array([0.5, 0.0]), np.array([False, True]), w)
     np.testing.assert_allclose(r, [0.7 + 0.15, 1.4 - 0.01])
+
+
+def test_the_reward_names_the_beliefs_landmark_and_checks_its_arguments(rig):
+    """The EKF scores landmarks 3 and 4 (indices 2, 3): a NaN in the fourth is reported as landmark 4."""
+    from gazefg import make_estimator
+
+    means = np.array([[2.0, 0.0], [3.0, 1.0], [3.0, 3.0], [1.5, 4.5]])
+    belief = make_estimator("ekf", means, np.eye(2)[None].repeat(4, axis=0) * 0.3)
+    belief.filters[3].x = np.array([np.nan, 4.5])
+    with np.errstate(invalid="ignore"), pytest.raises(EstimatorError, match=r"landmark 4 is not finite"):
+        belief.information_gains([2, 3], rig, 10, np.random.default_rng(0))
+    ok = means[:1], np.eye(2)[None]
+    with pytest.raises(ValueError, match="samples must be an integer >= 1"):
+        landmark_information_gains(*ok, rig, 0, np.random.default_rng(0))
+    with pytest.raises(ValueError, match=r"means \(L, 2\) and covariances \(L, 2, 2\)"):
+        landmark_information_gains(means[0], np.eye(2), rig, 10, np.random.default_rng(0))

@@ -149,7 +149,7 @@ class EkfBelief(BeliefBase):
         self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
     ) -> np.ndarray:
         means, covs = self.moments(landmarks)
-        return landmark_information_gains(means, covs, rig, samples, rng)
+        return landmark_information_gains(means, covs, rig, samples, rng, landmarks)
 
     def copy(self) -> EkfBelief:
         # Both keep the filter objects until one writes: _own() clones them then. filterpy rebinds

@@ -216,10 +216,6 @@ class SmootherBelief(JointBeliefBase):
         return self.summary.x, self.summary.P
 
     # --- the live belief -------------------------------------------------------------------------
-    @property
-    def n_landmarks(self) -> int:
-        return self._n_landmarks
-
     def predict(self, control: Control, dt: float) -> None:
         v, omega = control
         if v == 0.0 and omega == 0.0:

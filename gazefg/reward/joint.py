@@ -66,12 +66,16 @@ def joint_kl_samples(
         shape (T, K, M), nats: entry (t, k, m) is the KL of target t after draw k of mode m; the
         gain of each mode is the mean over axis 1. A draw in which no landmark is seen gives 0.
     Raises:
-        EstimatorError: if ``cov`` is not positive definite.
+        EstimatorError: if a mean or covariance entry is not finite, or ``cov`` is not positive definite.
     """
     means = np.asarray(means, dtype=float)
     cov = np.asarray(cov, dtype=float)
     targets = np.asarray(targets, dtype=np.intp)
     n, n_modes, n_targets = len(means), len(rig.mode_names), len(targets)
+    finite = np.isfinite(means).all(axis=1) & np.isfinite(cov).reshape(n, 2, -1).all(axis=(1, 2))
+    if not finite.all():
+        raise EstimatorError(f"the joint landmark belief is not finite for landmark "
+                             f"{', '.join(str(j + 1) for j in np.flatnonzero(~finite))}")
     try:
         chol = np.linalg.cholesky(cov)
     except np.linalg.LinAlgError:

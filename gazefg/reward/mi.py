@@ -22,6 +22,7 @@ needs only a few numbers per observation set and one quadratic form per draw
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple
@@ -272,6 +273,9 @@ def landmark_kl_samples(
     means = np.asarray(means, dtype=float)
     covs = np.asarray(covs, dtype=float)
     L, M = len(means), len(rig.mode_names)
+    if means.shape != (L, 2) or covs.shape != (L, 2, 2):
+        raise ValueError(f"landmark beliefs need means (L, 2) and covariances (L, 2, 2), got {means.shape} and "
+                         f"{covs.shape}")
     draws = draw_positions(means, covs, M, samples, rng)
     hyp = hypothetical_observations(rig, means, draws, rng)
     U, V = hyp.bearing_jacobian.shape[1], len(hyp.pairs)
@@ -299,20 +303,27 @@ def landmark_kl_samples(
 
 
 def landmark_information_gains(
-    means: np.ndarray, covs: np.ndarray, rig: Rig, samples: int, rng: np.random.Generator
+    means: np.ndarray, covs: np.ndarray, rig: Rig, samples: int, rng: np.random.Generator,
+    landmarks: Sequence[int] | None = None,
 ) -> np.ndarray:
     """Monte-Carlo MI (nats) of every mode for independent 2-D landmark beliefs: shape (L, M).
 
+    Args:
+        means, covs, rig, samples, rng: as for :func:`landmark_kl_samples`; ``samples`` ≥ 1.
+        landmarks: the indices of these L landmarks in the caller's belief, for error messages
+            (default 0 … L − 1).
     Raises:
-        EstimatorError: if a landmark's mean or covariance is not finite or the covariance is not
-            positive definite (its draws, and so its gains, come out NaN).
+        EstimatorError: if a gain is not finite — a landmark's mean or covariance is not finite, or
+            its covariance has a negative eigenvalue (its draws come out NaN; numpy may warn first).
     """
+    if int(samples) != samples or samples < 1:
+        raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
     gains = landmark_kl_samples(means, covs, rig, samples, rng).sum(axis=1) / samples  # = mean, without its overhead
     if not np.isfinite(gains).all():
         bad = np.flatnonzero(~np.isfinite(gains).all(axis=1))
+        ids = [int(landmarks[b]) + 1 if landmarks is not None else int(b) + 1 for b in bad]
         raise EstimatorError(
-            f"the MI reward of landmark(s) {bad.tolist()} (of the {len(gains)} scored) is not finite: "
-            f"their belief is not a proper Gaussian (means {np.asarray(means)[bad].tolist()}, "
-            f"covariances {np.asarray(covs)[bad].tolist()})"
+            f"the MI reward of landmark {', '.join(map(str, ids))} is not finite: its belief is not a Gaussian "
+            f"(mean {np.asarray(means)[bad].tolist()}, covariance {np.asarray(covs)[bad].tolist()})"
         )
     return gains

@@ -145,6 +145,19 @@ def test_not_positive_definite_is_an_estimator_error():
         joint_information_gains(means, cov, [0], RIG, 10, np.random.default_rng(0))
 
 
+@pytest.mark.parametrize("where", ["mean", "covariance"])
+def test_a_non_finite_belief_is_an_estimator_error_naming_the_landmark(where):
+    """Not NaN gains for the policy's argmax (np.linalg.cholesky does not reject NaN)."""
+    means = np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 1.0]])
+    cov = np.eye(6) * 0.2
+    if where == "mean":
+        means[1, 0] = np.nan
+    else:
+        cov[2:4, :] = np.nan
+    with pytest.raises(EstimatorError, match="not finite for landmark 2$"):
+        joint_information_gains(means, cov, [0, 1], RIG, 10, np.random.default_rng(0))
+
+
 def test_updating_in_robot_frame_equals_lifting_into_the_joint_state():
     """The design choice of reward/joint.py (its step 3): observations of robot-frame positions
     update the robot-frame joint Gaussian C = J Σ Jᵀ directly. For a belief over pose + world
