@@ -329,22 +329,25 @@ def _part_params(registry: Registry, table: Any, file: str | None, prefix: str) 
     """``[prefix.NAME]`` tables: each NAME registered, each key a typed constructor keyword."""
     if not isinstance(table, dict):
         raise ConfigError("must be a table of tables", file=file, key=prefix)
-    out: dict[str, dict[str, Any]] = {}
-    for name, params in table.items():
-        at = f"{prefix}.{name}"
-        try:
-            cls = registry.cls(name)
-        except ConfigError as exc:
-            raise exc.within(file, at) from None
-        if not isinstance(params, dict):
-            raise ConfigError("must be a table of parameters", file=file, key=at)
-        try:
-            registry.check_params(name, params, CONTEXT_SOURCES)
-        except ConfigError as exc:
-            raise exc.within(file, at) from None
-        hints = typing.get_type_hints(cls.__init__)
-        out[name] = {k: _coerce(v, hints.get(k, Any), f"{at}.{k}", file) for k, v in params.items()}
-    return out
+    return {name: part_params(registry, name, params, file, f"{prefix}.{name}") for name, params in table.items()}
+
+
+def part_params(registry: Registry, name: str, params: Any, file: str | None, at: str,
+                sources: dict[str, str] = CONTEXT_SOURCES) -> dict[str, Any]:
+    """The parameters of part ``name`` (a table read at key ``at``), each a typed constructor keyword;
+    ``sources`` says where the caller's context keywords are set (for the error a misplaced one gets)."""
+    try:
+        cls = registry.cls(name)
+    except ConfigError as exc:
+        raise exc.within(file, at) from None
+    if not isinstance(params, dict):
+        raise ConfigError("must be a table of parameters", file=file, key=at)
+    try:
+        registry.check_params(name, params, sources)
+    except ConfigError as exc:
+        raise exc.within(file, at) from None
+    hints = typing.get_type_hints(cls.__init__)
+    return {k: _coerce(v, hints.get(k, Any), f"{at}.{k}", file) for k, v in params.items()}
 
 
 def config_from_dict(data: dict[str, Any], path: str | None = None) -> StudyConfig:

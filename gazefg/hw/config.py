@@ -12,14 +12,17 @@ for a full example; ``gazefg robot --example`` prints one.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..config import MotionConfig, NavigationConfig, RigConfig, _coerce, _section
+from ..config import MotionConfig, NavigationConfig, RigConfig, _coerce, _section, part_params
 from ..errors import ConfigError
+from ..estimators import ESTIMATORS
+from ..policy import POLICIES
 from ..files import read_toml
 from ..registry import did_you_mean
 from ..rig import PAPER_MODES_DEG, Camera, Rig
@@ -52,6 +55,11 @@ class NoiseConfig:
     bearing_var: float = _shared(RigConfig, "bearing_var")
 
 
+# where a robot config sets what the parts take from their caller (for a key put in the wrong table)
+_CONTEXT_SOURCES = {"control_cov": "[noise] control_var", "dt": "dt", "rig": "[[camera]] and [modes_deg]",
+                    "prior_means": "the scenario file", "prior_covs": "the scenario file"}
+
+
 class _Table:
     """One TOML table being read: typed getters that name the key on error, and a check that nothing
     unknown is left."""
@@ -82,9 +90,15 @@ class _Table:
         return value
 
     def number(self, name: str, default: Any = ..., positive: bool = False) -> float:
-        what = "a number > 0" if positive else "a number"
-        value = self.get(name, (int, float), default, (lambda v: v > 0) if positive else None, what)
+        what = "a finite number > 0" if positive else "a finite number"
+        value = self.get(name, (int, float), default, lambda v: math.isfinite(v) and (v > 0 or not positive), what)
         return None if value is None else float(value)
+
+    def numbers(self, name: str, default: Any = ..., length: int | None = None, what: str = "") -> list[float] | None:
+        """A list of finite numbers (``length`` of them if given)."""
+        value = self.get(name, list, default, lambda v: (length is None or len(v) == length) and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v), what)
+        return None if value is None else [float(x) for x in value]
 
     def table(self, name: str, required: bool = True) -> _Table | None:
         self.used.add(name)
@@ -252,16 +266,14 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
         if intr is not None:
             it = _Table(intr, file, t.key("intrinsics"))
             intr = {n: it.number(n, positive=True) for n in ("fx", "fy", "cx", "cy")}
-            intr["dist"] = [float(v) for v in it.get("dist", list, [], lambda v: all(
-                isinstance(x, (int, float)) and not isinstance(x, bool) for x in v), "a list of numbers")]
+            intr["dist"] = it.numbers("dist", [], what="a list of finite numbers")
             size = [it.get(n, int, None, lambda v: v > 0, "an integer > 0, px") for n in ("width", "height")]
             if (size[0] is None) != (size[1] is None):
                 raise it.error("width" if size[0] is None else "height", "is missing (give both width and height)")
             if size[0] is not None:
                 intr["width"], intr["height"] = size
             it.rest()
-        mount = t.get("mount_m", list, [0.0, 0.0], lambda v: len(v) == 2 and all(
-            isinstance(x, (int, float)) for x in v), "a list [x, y] of numbers, m")
+        mount = t.numbers("mount_m", [0.0, 0.0], 2, "a list [x, y] of finite numbers, m")
         cameras.append(CameraConfig(
             name=t.get("name", str),
             device=str(t.get("device", (str, int), what="the camera device (serial, id, index or path)")),
@@ -340,13 +352,14 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
         raise bt.error("deadline_s", f"must be at most dt = {dt} s (a step must end within its period)")
     bt.rest()
 
-    def part(name: str, default: str) -> dict:
-        t = top.table(name, required=False)
-        params = dict(t.data) if t else {}
-        params.setdefault("name", default)
-        return params
+    def part(name: str, registry, default: str) -> dict:
+        """``[estimator]`` / ``[policy]``: ``name`` and the part's typed parameters."""
+        t = top.table(name, required=False) or _Table({}, file, name)
+        part_name = t.get("name", str, default)
+        params = {k: v for k, v in t.data.items() if k != "name"}
+        return {"name": part_name, **part_params(registry, part_name, params, file, name, _CONTEXT_SOURCES)}
 
-    estimator, policy = part("estimator", "ekf"), part("policy", "active")
+    estimator, policy = part("estimator", ESTIMATORS, "ekf"), part("policy", POLICIES, "active")
     top.used.update(("navigator", "noise"))
     navigator = dataclasses.asdict(_section(NavigationConfig, data.get("navigator", {}), file, "navigator"))
     noise = _section(NoiseConfig, data.get("noise", {}), file, "noise")

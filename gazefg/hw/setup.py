@@ -11,10 +11,10 @@ import numpy as np
 
 from ..belief import Belief
 from ..errors import ConfigError
-from ..estimators import ESTIMATORS, make_estimator
+from ..estimators import make_estimator
 from ..navigation import Navigator
 from ..perception import MarkerDetector
-from ..policy import POLICIES, Policy, make_policy
+from ..policy import Policy, make_policy
 from ..rig import Rig
 from .config import VIKY, RobotConfig
 from .detection import CameraImaging, MarkerPerception
@@ -43,13 +43,11 @@ def build_mission(config: RobotConfig) -> Mission:
     pol = dict(config.policy)
     pol_name = pol.pop("name")
     means, covs = config.scenario.robot_frame_prior()
-    try:
-        ESTIMATORS.check_params(est_name, est)
+    try:  # the parameters' names and types were checked when the config was read
         belief = make_estimator(est_name, means, covs, control_cov=config.control_cov, **est)
     except ConfigError as exc:
         raise exc.within(config.file, "estimator") from None
     try:
-        POLICIES.check_params(pol_name, pol)
         policy = make_policy(pol_name, rig, dt=config.dt, **pol)
     except ConfigError as exc:
         raise exc.within(config.file, "policy") from None

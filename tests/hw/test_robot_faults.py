@@ -190,6 +190,17 @@ def test_gaze_outside_the_servo_range_is_clamped_and_reported_once(tmp_path, ser
      r"robot.toml: camera\[1\].fov_deg: must be a number in \(0, 360\], degrees, got 400$"),
     (lambda t: t.replace("[navigator]", "[estimator]\nbogus = 1\n[navigator]"),
      r"robot.toml: estimator.bogus: estimator 'ekf' has no parameter 'bogus'"),
+    # a NaN or an infinity would reach the servos' position limits; a part's parameter is typed
+    (lambda t: t.replace("servo_id = 1", "servo_id = 1\npan_offset_deg = nan"),
+     r"robot.toml: camera\[1\].pan_offset_deg: must be a finite number, got nan$"),
+    (lambda t: t.replace("[servos]", "[servos]\ngaze_min_deg = -inf"),
+     r"robot.toml: servos.gaze_min_deg: must be a finite number, got -inf$"),
+    (lambda t: t.replace("servo_id = 2", "servo_id = 2\nmount_m = [0.1, inf]"),
+     r"robot.toml: camera\[2\].mount_m: must be a list \[x, y\] of finite numbers, m, got \[0.1, inf\]$"),
+    (lambda t: t.replace("[navigator]", '[policy]\nsamples = "ten"\n[navigator]'),
+     r"robot.toml: policy.samples: must be int, got 'ten'$"),
+    (lambda t: t.replace("[navigator]", "[estimator]\ncontrol_cov = 1\n[navigator]"),
+     r"robot.toml: estimator.control_cov: estimator 'ekf' takes 'control_cov' from \[noise\] control_var"),
 ])
 def test_a_bad_config_is_rejected_before_anything_moves(tmp_path, servo_bus, rosbridge, capsys, change, message):
     config = write_config(tmp_path, servo_bus, rosbridge)
