@@ -326,14 +326,10 @@ class ReplayCameras:
 
     def grab(self, timeout_s: float) -> list[Frame | None]:
         step, self._step = self._step, self._step + 1
-        out: list[Frame | None] = []
-        for k, frames in enumerate(self._frames):
-            if step < len(frames):
-                frame_id, stamp, image = frames[step]
-                out.append(Frame(k, image, frame_id, stamp))
-            else:
-                out.append(None)
-        return out
+        row = self._frames[step] if step < len(self._frames) else [None] * len(self.names)
+        return [None if entry is None else
+                Frame(k, cv2.imdecode(np.frombuffer(entry[2], np.uint8), cv2.IMREAD_UNCHANGED), entry[0], entry[1])
+                for k, entry in enumerate(row)]
 
     def close(self) -> None:
         self._frames = []

@@ -290,11 +290,14 @@ def read_log(path: str | Path) -> LogContents:
     return contents
 
 
-def read_images(path: str | Path, names: Sequence[str]) -> list[list[tuple[int, float, np.ndarray]]]:
-    """The frames each step of a log used, per camera in ``names`` order: ``(frame_id, stamp_s, image)``.
+def read_images(path: str | Path, names: Sequence[str]) -> list[list[tuple[int, float, bytes] | None]]:
+    """The frames each step of a log used: one list per step, one entry per camera in ``names``
+    order, ``(frame_id, stamp_s, encoded image)`` or None where that camera gave no frame.
 
     Steps are matched through the frame stamps recorded in ``/gazefg/step`` (``frame_<name>_id`` and
-    ``frame_<name>_stamp_s``), so a step at which a camera timed out leaves no gap in the others.
+    ``frame_<name>_stamp_s``), so a step at which a camera timed out stays a gap for that camera
+    only. The images stay encoded (a run of 2048² frames is gigabytes decoded): ``cv2.imdecode``
+    each when it is used.
     """
     from mcap.records import Channel, Message, Schema
     from mcap_protobuf.decoder import DecoderFactory
@@ -303,7 +306,7 @@ def read_images(path: str | Path, names: Sequence[str]) -> list[list[tuple[int, 
     steps = read_log(path).steps
     topics = {_image_topic(n): k for k, n in enumerate(names)}
     decoder, schemas, channels = DecoderFactory(), {}, {}
-    images: list[dict[int, np.ndarray]] = [{} for _ in names]
+    images: list[dict[int, bytes]] = [{} for _ in names]
     for record in _records(path):
         if isinstance(record, Schema):
             schemas[record.id] = record
@@ -313,16 +316,15 @@ def read_images(path: str | Path, names: Sequence[str]) -> list[list[tuple[int, 
             channel = channels[record.channel_id]
             if channel.topic in topics:
                 decode = decoder.decoder_for(channel.message_encoding, schemas[channel.schema_id])
-                message = decode(record.data)
-                image = cv2.imdecode(np.frombuffer(message.data, np.uint8), cv2.IMREAD_UNCHANGED)
-                images[topics[channel.topic]][record.log_time] = image
-    out: list[list[tuple[int, float, np.ndarray]]] = [[] for _ in names]
+                images[topics[channel.topic]][record.log_time] = bytes(decode(record.data).data)
+    out: list[list[tuple[int, float, bytes] | None]] = []
     for step in steps:
+        row: list[tuple[int, float, bytes] | None] = []
         for k, name in enumerate(names):
             stamp = step.get(f"frame_{name}_stamp_s")  # None: no frame from it at that step
             image = None if stamp is None else images[k].get(_ns(stamp))
-            if image is not None:
-                out[k].append((int(step[f"frame_{name}_id"]), float(stamp), image))
+            row.append(None if image is None else (int(step[f"frame_{name}_id"]), float(stamp), image))
+        out.append(row)
     return out
 
 

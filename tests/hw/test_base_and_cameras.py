@@ -198,3 +198,43 @@ def test_opencv_sequences_and_replay_of_a_log(tmp_path):
             frame: Frame = played[t][k]
             np.testing.assert_array_equal(frame.image, grabbed[t][k].image)  # PNG: lossless
     assert played[3] == [None, None, None]
+
+
+def test_replay_keeps_each_frame_at_its_own_step_after_a_camera_missed_one(tmp_path):
+    """The right camera gave nothing at step 1: replay must give None there and step 2's frame at step 2
+    (not shift it forward, which would pair images of different steps for stereo)."""
+    from gazefg.hw.cameras import OpenCVCameras, ReplayCameras
+    from gazefg.hw.mcaplog import RunLog
+    from gazefg.loop import StepRecord
+    from gazefg.policy import Decision
+
+    from .conftest import image_sequences
+
+    names = ["left", "middle", "right"]
+    cameras = OpenCVCameras(image_sequences(tmp_path, counts=(3, 3, 3)), names)
+    log = RunLog(tmp_path / "r.mcap", names, image_format="png")
+    grabbed = []
+    try:
+        for t in range(3):
+            frames = cameras.grab(1.0)
+            if t == 1:
+                frames[2] = None  # a timeout of the right camera
+            grabbed.append(frames)
+            log.frames(frames)
+            info = {}
+            for name, f in zip(names, frames):
+                info[f"frame_{name}_id"] = -1 if f is None else f.frame_id
+                info[f"frame_{name}_stamp_s"] = float("nan") if f is None else f.stamp_s
+            log.step(StepRecord(t, "a", (), 0, np.zeros((1, 2)), np.eye(2)[None], 0.0, 0, False, (0.0, 0.0),
+                                Decision("a"), np.zeros(3), None, None, None, 0.0, 0.0, info))
+    finally:
+        cameras.close()
+        log.close()
+    replay = ReplayCameras(tmp_path / "r.mcap", names)
+    played = [replay.grab(0.1) for _ in range(3)]
+    assert played[1][2] is None
+    for t in range(3):
+        for k in range(3):
+            if grabbed[t][k] is not None:
+                assert played[t][k].frame_id == grabbed[t][k].frame_id
+                np.testing.assert_array_equal(played[t][k].image, grabbed[t][k].image)
