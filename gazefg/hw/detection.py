@@ -160,7 +160,12 @@ class MarkerPerception:
             if not frame.image.size:  # a broken transfer: no frame either, but one worth reporting
                 errors[imaging.name] = "the frame is empty"
                 continue
-            prepared = imaging.prepare(frame.image)
+            try:
+                prepared = imaging.prepare(frame.image)
+            except cv2.error as exc:  # e.g. a frame of 2 or 4 channels: a fault of that frame, not of the run
+                errors[imaging.name] = (f"the frame ({'×'.join(map(str, frame.image.shape))}, {frame.image.dtype}) "
+                                        f"could not be prepared for detection: {str(exc).strip().splitlines()[-1]}")
+                continue
             report = self.detector.detect(prepared.image)
             for det in report.detections:
                 j = perception.landmark_of.get(det.marker_id)

@@ -83,6 +83,11 @@ def test_a_missing_frame_leaves_that_camera_out_with_rig_indices_kept(frames_640
     detected = _perception([bullet_intrinsics(640, 480)] * 3)(_frames([frames_640[0], empty, frames_640[2]]), PANS)
     assert [(o.kind, o.cameras) for o in detected.observations] == [("stereo", (0, 2))]
     assert detected.errors == {"middle": "the frame is empty"}
+    # a frame OpenCV cannot convert (two channels) is that camera's reported fault, not a crash of the run
+    odd = np.zeros((480, 640, 2), np.uint8)
+    detected = _perception([bullet_intrinsics(640, 480)] * 3)(_frames([frames_640[0], odd, frames_640[2]]), PANS)
+    assert set(detected.errors) == {"middle"}
+    assert detected.errors["middle"].startswith("the frame (480×640×2, uint8) could not be prepared for detection")
 
 
 def test_detecting_on_a_downscaled_frame_keeps_the_bearings():
