@@ -87,6 +87,11 @@ def test_copies_share_nothing_observable():
     assert not np.allclose(c.landmarks()[0][0], d.landmarks()[0][0])
     b.predict(Control(0.1, 0.0), 1.0)
     np.testing.assert_allclose(c.landmarks()[0][1], MEANS[1])  # c never predicted
+    # the filters handed out are the belief's own: writing into them changes no copy
+    f = ekf()
+    g = f.copy()
+    f.filters[0].x = np.array([9.0, 9.0])
+    np.testing.assert_array_equal(g.landmarks()[0], MEANS)
 
 
 def test_stopped_robot_keeps_its_belief():

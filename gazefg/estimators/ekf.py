@@ -64,8 +64,10 @@ class EkfBelief(BeliefBase):
 
     @property
     def filters(self) -> list[_LandmarkFilter]:
-        """The N filterpy ``ExtendedKalmanFilter`` objects (``x`` (2,), ``P`` (2, 2)), up to date."""
+        """The N filterpy ``ExtendedKalmanFilter`` objects (``x`` (2,), ``P`` (2, 2)), up to date and this
+        belief's own: changing them changes no copy."""
         self._settle()
+        self._own()
         return self._filters
 
     def _own(self) -> None:
@@ -127,11 +129,12 @@ class EkfBelief(BeliefBase):
         return len(self._filters)
 
     def landmarks(self) -> tuple[np.ndarray, np.ndarray]:
-        filters = self.filters
-        return np.array([kf.x for kf in filters]), np.array([kf.P for kf in filters])
+        self._settle()  # reading needs no clone of shared filters
+        return np.array([kf.x for kf in self._filters]), np.array([kf.P for kf in self._filters])
 
     def entropy(self) -> float:
-        return float(np.sum(gaussian_entropy(np.array([kf.P for kf in self.filters]))))
+        self._settle()
+        return float(np.sum(gaussian_entropy(np.array([kf.P for kf in self._filters]))))
 
     # --- what-ifs --------------------------------------------------------------------------------
     def moments(self, landmarks: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
