@@ -99,6 +99,11 @@ class Rig:
         object.__setattr__(self, "_cos_gaze", np.cos(self._gazes))
         object.__setattr__(self, "_sin_gaze", np.sin(self._gazes))
 
+    def __reduce__(self):
+        # Rebuilt from its fields (the read-only mode mapping and the derived arrays do not pickle):
+        # process pools and Dask send rigs to their workers.
+        return type(self), (self.cameras, dict(self.modes), self.stereo_cov, self.bearing_var)
+
     @classmethod
     def paper(cls, fov_deg: float = 50.0, range_m: float = 2.5) -> Rig:
         """The paper's rig: three cameras at the robot origin, α = 50°, r_max = 2.5 m, modes a–f."""

@@ -76,3 +76,23 @@ def test_observe_noise_statistics(rig):
     b = np.array([o[0].value[0] for o in obs]) - np.arctan2(1.2, 1.0)
     assert abs(b.mean()) < 5 * np.sqrt(rig.bearing_var / len(b))
     assert np.var(b) == pytest.approx(rig.bearing_var, rel=5 * np.sqrt(2 / len(b)))
+
+
+def test_a_rig_pickles_and_copies():
+    """Process pools and Dask send rigs (and the policies holding them) to their workers."""
+    import copy
+    import pickle
+
+    from gazefg.policy import make_policy
+    from gazefg.rig import Camera
+
+    rig = Rig(tuple(Camera(c.name, c.fov_rad, c.range_m, (0.1, 0.0)) for c in Rig.paper().cameras),
+              Rig.paper().modes, np.array([[0.02, 0.005], [0.005, 0.01]]), 0.03)
+    for twin in (pickle.loads(pickle.dumps(rig)), copy.deepcopy(rig)):
+        assert twin.cameras == rig.cameras and dict(twin.modes) == dict(rig.modes)
+        np.testing.assert_array_equal(twin.stereo_cov, rig.stereo_cov)
+        assert twin.bearing_var == rig.bearing_var
+        points = np.random.default_rng(0).uniform(-3, 3, (50, 1, 2))
+        np.testing.assert_array_equal(twin.visible_per_mode(points), rig.visible_per_mode(points))
+    policy = pickle.loads(pickle.dumps(make_policy("active", rig)))
+    assert policy.rig.mode_names == rig.mode_names
