@@ -16,7 +16,7 @@ from .errors import ConfigError, EstimatorError
 from .rig import Rig
 from .types import Control, Observation
 
-__all__ = ["Belief", "BeliefBase", "as_prior", "check_control_cov", "check_landmarks"]
+__all__ = ["Belief", "BeliefBase", "as_prior", "check_control_cov", "check_landmarks", "check_scored"]
 
 
 @runtime_checkable
@@ -111,3 +111,11 @@ def check_landmarks(observations: Sequence[Observation], n_landmarks: int) -> No
             raise EstimatorError(
                 f"observation of landmark index {obs.landmark}, but the belief tracks {n_landmarks}"
             )
+
+
+def check_scored(landmarks: Sequence[int], n_landmarks: int) -> None:
+    """Raise an :class:`EstimatorError` if a landmark to score is not one of the belief's indices
+    (a negative index would silently score another landmark)."""
+    for j in landmarks:
+        if not 0 <= j < n_landmarks:
+            raise EstimatorError(f"information gain asked for landmark index {j}, but the belief tracks {n_landmarks}")

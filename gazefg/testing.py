@@ -150,13 +150,20 @@ def check_estimator(make: Callable[[np.ndarray, np.ndarray], Belief], rig: Rig |
         pass
     else:
         _fail("update()", "an observation of an unknown landmark was accepted silently")
+    for bad in (3, -1):  # -1 would silently score the last landmark
+        try:
+            belief.information_gains([0, bad], rig, 5, np.random.default_rng(0))
+        except EstimatorError:
+            pass
+        else:
+            _fail("information_gains()", f"landmark index {bad} of a 3-landmark belief was accepted silently")
 
 
 def check_policy(make: Callable[[], Policy], rig: Rig | None = None) -> None:
     """Check that ``make()`` builds a conforming :class:`~gazefg.policy.Policy`: seeded determinism,
     a mode of the rig, reward terms of the right shape when it reports them, and the belief untouched."""
     from .estimators import make_estimator
-    from .policy import Decision, Policy
+    from .policy import Decision
 
     rig = rig or Rig.paper()
     means = np.array([[1.5, 1.2], [2.0, -0.5]])

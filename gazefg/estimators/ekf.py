@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from ..belief import BeliefBase, as_prior, check_control_cov, check_landmarks
+from ..belief import BeliefBase, as_prior, check_control_cov, check_landmarks, check_scored
 from ..errors import EstimatorError
 from ..models import (PAPER_CONTROL_COV, angle_residual, bearing, bearing_jacobian, effective_control_cov, gaussian_entropy,
                       stereo, stereo_jacobian, transition, transition_jacobians)
@@ -151,6 +151,7 @@ class EkfBelief(BeliefBase):
     def information_gains(
         self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
     ) -> np.ndarray:
+        check_scored(landmarks, len(self._filters))
         means, covs = self.moments(landmarks)
         return landmark_information_gains(means, covs, rig, samples, rng, landmarks)
 

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.linalg import block_diag
 
-from ..belief import BeliefBase
+from ..belief import BeliefBase, check_scored
 from ..models import gaussian_entropy, to_robot_frame
 from ..reward.joint import joint_information_gains
 from ..rig import Rig
@@ -132,6 +132,7 @@ class JointBeliefBase(BeliefBase):
         self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
     ) -> np.ndarray:
         means, joint = self.robot_frame()
+        check_scored(landmarks, len(means))
         return joint_information_gains(means, joint, list(landmarks), rig, samples, rng)
 
     def copy(self):
