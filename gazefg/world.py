@@ -87,3 +87,7 @@ class VisitTracker:
         a = b if self._last is None else self._last
         self.visited |= segment_distance(self._landmarks, a, b) <= self._radius
         self._last = b
+
+    def jump(self, pose: np.ndarray) -> None:
+        """Continue from ``pose[:2]`` without counting the way there (the robot was put, not driven)."""
+        self._last = np.asarray(pose[:2], dtype=float)

@@ -139,6 +139,17 @@ def test_mirrored_aruco_texture_is_not_decoded():
         world.close()
 
 
+def test_a_teleport_is_not_a_drive_past_the_landmarks(world640):
+    """Putting the robot beyond landmark 1 (2, 0) must not count the jump as passing it."""
+    world640.reset(0)
+    world640.teleport(np.array([4.0, 0.0, 0.0]), np.zeros(3))
+    world640.apply(Control(0.0, 0.0), np.zeros(3))
+    assert not world640.truth().visited.any()
+    world640.teleport(np.array([2.1, 0.0, 0.0]), np.zeros(3))  # within the 0.3 m radius: a visit
+    world640.apply(Control(0.0, 0.0), np.zeros(3))
+    assert world640.truth().visited.tolist() == [True, False]
+
+
 def test_a_marker_id_not_in_the_scenario_gives_no_observation():
     """A plate carrying id 99 beside landmark 1 (id 23): the world's detector counts it unknown; a
     detector that accepts any id decodes it, and the world's id → landmark map drops it."""

@@ -411,11 +411,11 @@ class BulletWorld:
         self._sensing_rng = np.random.default_rng(sensing)
         self._place_distractors(np.random.default_rng(scene))
         self._t_physics_ms = 0.0
+        self._visits = VisitTracker(self.scenario.landmarks, self.visit_radius)
         self.teleport(self.scenario.start, np.zeros(len(self._pans)))
         for _ in range(self.physics_hz // 10):  # let the contacts settle (0.1 s, wheels held)
             self._p.stepSimulation()
         self._ticks = self._encoder_ticks()
-        self._visits = VisitTracker(self.scenario.landmarks, self.visit_radius)
         self._visits.update(self._pose())
 
     def teleport(self, pose: np.ndarray, pan_rad: np.ndarray) -> None:
@@ -436,6 +436,7 @@ class BulletWorld:
         self._command_wheels(np.zeros(2))
         self._command_pans(self._pan_target)
         self._ticks = self._encoder_ticks()
+        self._visits.jump(self._pose())
         self.last_frame = None
         self._info = self._stats(None, 0.0, 0.0)
 
