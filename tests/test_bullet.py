@@ -392,6 +392,11 @@ def test_bad_parameters_are_config_errors(rig):
         BulletWorld(TWO, Rig.paper())
     with pytest.raises(ConfigError, match=r"\[rig\]\.fov_deg gives 200°"):
         BulletWorld(TWO, robot_rig(fov_deg=200.0))
+    # a mode beyond the pan joints' ±100° would leave the cameras short of the gaze the reward assumes
+    wide = Rig(rig.cameras, {**rig.modes, "w": (np.radians(150.0), 0.0, np.radians(-150.0))})
+    with pytest.raises(ConfigError, match=r"rig.gaze_deg.w: camera 'left' would pan to 150°, beyond its joint's "
+                                          r"travel \[-100.3°, 100.3°\]"):
+        BulletWorld(TWO, wide)
 
 
 def test_the_cameras_are_where_the_rig_puts_them_with_its_angle_of_view():

@@ -122,12 +122,25 @@ def robot_rig(baseline_m: float = 0.15, fov_deg: float = 50.0, range_m: float = 
     return Rig(cameras, paper.modes, paper.stereo_cov, paper.bearing_var)
 
 
+def _robot_urdf() -> ET.ElementTree:
+    return ET.parse(resources.files("gazefg").joinpath("data/diffbot.urdf"))
+
+
 def _check_cameras(rig: Rig) -> None:
     """A :class:`ConfigError` unless the rig's cameras can be the robot's: three, each with an angle of
-    view below 180° (a pinhole image), at three distinct positions (stereo needs a baseline)."""
+    view below 180° (a pinhole image), at three distinct positions (stereo needs a baseline), and
+    every mode within the pan joints' travel."""
     if len(rig.cameras) != len(_PAN_JOINTS):
         raise ConfigError(f"the bullet world's robot carries {len(_PAN_JOINTS)} cameras; the rig has "
                           f"{len(rig.cameras)} ([rig].offsets_m)")
+    limits = {j.get("name"): j.find("limit") for j in _robot_urdf().getroot().iter("joint")}
+    for mode, gaze in rig.modes.items():
+        for c, joint, angle in zip(rig.cameras, _PAN_JOINTS, gaze):
+            lower, upper = float(limits[joint].get("lower")), float(limits[joint].get("upper"))
+            if not lower <= angle <= upper:
+                raise ConfigError(f"camera {c.name!r} would pan to {np.degrees(angle):g}°, beyond its joint's "
+                                  f"travel [{np.degrees(lower):.1f}°, {np.degrees(upper):.1f}°]",
+                                  key=f"rig.gaze_deg.{mode}")
     for c in rig.cameras:
         if not c.fov_rad < np.pi:
             raise ConfigError(f"the bullet world renders pinhole images: camera {c.name!r} needs an angle of view "
@@ -322,7 +335,7 @@ class BulletWorld:
 
     def _load_robot(self) -> int:
         # The shipped URDF has the default 0.15 m baseline; put the pan joints where the rig has them.
-        tree = ET.parse(resources.files("gazefg").joinpath("data/diffbot.urdf"))
+        tree = _robot_urdf()
         for joint in tree.getroot().iter("joint"):
             name = joint.get("name")
             if name in _PAN_JOINTS:
