@@ -41,12 +41,13 @@ def confidence_ellipse(mean: np.ndarray, cov: np.ndarray, level: float = 0.5, **
 
 
 def save_figure(fig, path: Path, pdf: bool = False) -> list[Path]:
-    """Save ``fig`` as ``path``.png (and .pdf for the paper's figures), close it; the files written."""
-    fig.savefig(path.with_suffix(".png"), dpi=120)
-    written = [path.with_suffix(".png")]
-    if pdf:
-        fig.savefig(path.with_suffix(".pdf"))
-        written.append(path.with_suffix(".pdf"))
+    """Save ``fig`` as ``path``.png (and .pdf for the paper's figures), close it; the files written.
+
+    The extension is appended, not substituted: a scenario named ``off.v1`` keeps its ``.v1``.
+    """
+    written = [path.with_name(f"{path.name}.png")] + ([path.with_name(f"{path.name}.pdf")] if pdf else [])
+    for file in written:
+        fig.savefig(file, **({"dpi": 120} if file.suffix == ".png" else {}))
     plt.close(fig)
     return written
 

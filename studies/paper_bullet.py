@@ -95,7 +95,7 @@ def extras(args: argparse.Namespace) -> int:
     if not frames:
         print("no frames at the chosen steps", file=sys.stderr)
         return 2
-    figure = results.out / "figures" / f"image_strip_{spec.scenario}_{spec.policy}.png"
+    figure = results.out / "figures" / f"image_strip_{spec.scenario}_{spec.policy}"
     title = (f"{results.meta['config']['study']['name']}: {spec.scenario}, {spec.policy} ({spec.estimator}), "
              f"run {spec.run} — camera views (left, middle, right) with decoded markers")
     written.append(image_strip(frames, cameras, marker_ids, title, figure))

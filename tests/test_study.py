@@ -306,3 +306,17 @@ def test_a_file_the_cli_cannot_write_is_one_line_naming_it(paper_config, tmp_pat
     assert main(["plot", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err == f"gazefg: error: {tmp_path / 'tables' / 'summary.md'}: Permission denied\n"
+
+
+def test_figures_of_scenarios_whose_names_hold_a_dot_do_not_overwrite_each_other(tmp_path):
+    """Scenario names may contain dots ("off.v1"): the extension is appended, not substituted."""
+    import matplotlib.pyplot as plt
+
+    from gazefg.plots import save_figure
+
+    written = []
+    for name in ("off.v1", "off.v2"):
+        fig, _ = plt.subplots()
+        written += save_figure(fig, tmp_path / f"entropy_{name}", pdf=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in written) == [
+        "entropy_off.v1.pdf", "entropy_off.v1.png", "entropy_off.v2.pdf", "entropy_off.v2.png"]
