@@ -18,13 +18,15 @@ def read_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:
     """Parse a TOML file; a missing, unreadable or malformed file is a :class:`ConfigError` naming it."""
     path = Path(path)
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8"))  # TOML is UTF-8, whatever the locale
     except FileNotFoundError:
         raise ConfigError(f"{what} not found", file=str(path)) from None
     except OSError as exc:
         raise ConfigError(f"cannot read the {what}: {exc.strerror}", file=str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"not valid TOML: {exc}", file=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"not valid TOML: not UTF-8 text (byte {exc.start})", file=str(path)) from None
 
 
 def write_atomic(path: Path, text: str) -> None:

@@ -76,6 +76,17 @@ def test_missing_files(tmp_path):
         load_config(cfg)
 
 
+def test_a_file_that_is_not_utf8_is_one_clear_error(tmp_path, capsys):
+    from gazefg.cli import main
+
+    cfg = tmp_path / "latin1.toml"
+    cfg.write_bytes("# réglages\n[study]\n".encode("latin-1"))
+    with pytest.raises(ConfigError, match=r"latin1\.toml: not valid TOML: not UTF-8 text \(byte 3\)"):
+        load_config(cfg)
+    assert main(["run", str(cfg), "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.strip().endswith("not UTF-8 text (byte 3)")
+
+
 def test_unknown_part_names(tmp_path):
     with pytest.raises(ConfigError, match=r"study\.policies\[1\]: unknown policy 'fixd' \(did you mean 'fixed'\?\)"):
         load_config(_with_study(tmp_path, 'policies = ["active", "fixd"]'))
