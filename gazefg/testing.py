@@ -217,5 +217,9 @@ def check_world(make: Callable[[], World], rig: Rig, steps: int = 5) -> None:
         finally:
             world.close()
 
-    if episode(3) != episode(3):
+    first = episode(3)
+    if not any(observations for observations, _, _ in first):
+        _fail("observe()", f"no observation in {steps} steps: the checks above saw no sensing (make the scene "
+                           "such that a landmark is in view)")
+    if first != episode(3):
         _fail("reset(seed)", "the same seed gave a different episode")

@@ -1,5 +1,7 @@
 """Every registered estimator and world passes the shared conformance checks (gazefg.testing)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -28,8 +30,10 @@ def test_policy_conforms(name, rig):
 @pytest.mark.parametrize("name", WORLDS.names())
 def test_world_conforms(name, paper_config):
     params, rig = WORLD_TEST_PARAMS.get(name, {}), WORLD_TEST_RIG
-    check_world(lambda: WORLDS.make(name, paper_config.scenarios[0], rig=rig, control_cov=np.diag([0.01, 0.01]),
-                                    dt=1.0, **params), rig)
+    # the first landmark 1.2 m ahead, not 2 m: at 160×120 px its marker is then large enough to decode,
+    # so the check compares observations too
+    scenario = replace(paper_config.scenarios[0], start=np.array([0.8, 0.0, 0.0]))
+    check_world(lambda: WORLDS.make(name, scenario, rig=rig, control_cov=np.diag([0.01, 0.01]), dt=1.0, **params), rig)
 
 
 def test_protocol_signatures_match_implementations():
