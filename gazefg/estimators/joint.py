@@ -115,7 +115,7 @@ class JointBeliefBase(BeliefBase):
 
     @property
     def n_landmarks(self) -> int:
-        return (len(self._joint_moments()[0]) - 3) // 2  # state: pose (3) and N landmarks (2 each)
+        return (len(self._joint_moments()[0]) - POSE_DIM) // 2  # the state: the pose, then 2 per landmark
 
     def landmarks(self) -> tuple[np.ndarray, np.ndarray]:
         means, joint = self.robot_frame()

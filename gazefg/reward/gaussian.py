@@ -53,20 +53,18 @@ def cholesky(A: np.ndarray) -> np.ndarray:
     return out
 
 
-def kl_shift_terms(cov_q: np.ndarray, cov_p: np.ndarray, p_inv: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def kl_shift_terms(cov_q: np.ndarray, cov_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The parts of KL(q ‖ p) that do not depend on the means.
 
     Args:
         cov_q, cov_p: covariances (..., d, d), broadcasting.
-        p_inv: ``Σp⁻¹`` if the caller has it already.
     Returns:
         ``c = ½·(tr(Σp⁻¹Σq) − d + ln det Σp − ln det Σq)`` shape (...), and ``Σp⁻¹`` (..., d, d),
         so that ``KL = c + ½·δᵀ Σp⁻¹ δ`` for a mean difference ``δ`` (see :func:`kl_of_shift`).
     """
     cov_q = np.asarray(cov_q, dtype=float)
     cov_p = np.asarray(cov_p, dtype=float)
-    if p_inv is None:
-        p_inv = inv(cov_p)
+    p_inv = inv(cov_p)
     trace = np.sum(p_inv * np.swapaxes(cov_q, -1, -2), axis=(-2, -1))
     return 0.5 * (trace - cov_p.shape[-1] + logdet(cov_p) - logdet(cov_q)), p_inv
 

@@ -131,6 +131,8 @@ def joint_information_gains(
 ) -> np.ndarray:
     """Monte-Carlo MI (nats) of every mode about each target on a joint belief: shape (T, M).
 
-    Arguments as :func:`joint_kl_samples`.
+    Arguments as :func:`joint_kl_samples`; ``samples`` ≥ 1.
     """
+    if int(samples) != samples or samples < 1:
+        raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
     return joint_kl_samples(means, cov, targets, rig, samples, rng).mean(axis=1)
