@@ -308,6 +308,17 @@ def assemble(out: str | Path) -> list[dict[str, Any]]:
 _OUTPUTS = (RUNS_DIR, "summary.csv", "steps.csv", "figures", "tables")
 
 
+def _first_difference(old: Any, new: Any, at: str) -> str | None:
+    """Where two JSON-like values first differ, as ``"key: old → new"``; None if equal."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        for key in sorted(set(old) | set(new)):
+            found = _first_difference(old.get(key), new.get(key), f"{at}.{key}")
+            if found is not None:
+                return found
+        return None
+    return None if old == new else f"{at}: {old!r} there, {new!r} now"
+
+
 def _prepare(out: Path, config: StudyConfig, plan: list[RunSpec], resume: bool, overwrite: bool) -> set[str]:
     meta = {"config": config.to_dict(), "config_path": config.path, "plan": [asdict(s) for s in plan]}
     meta_file = out / META_FILE
@@ -324,8 +335,14 @@ def _prepare(out: Path, config: StudyConfig, plan: list[RunSpec], resume: bool, 
                 f"{out} already holds a study ({len(finished_keys(out))} finished runs); pass --resume to "
                 f"continue it or --overwrite to start again"
             )
-        if old.get("config") != json.loads(json.dumps(meta["config"])) or old.get("plan") != meta["plan"]:
-            raise StudyError(f"{out} holds a study with another config, seed or run count; --resume needs the same")
+        differs = _first_difference(old.get("config"), json.loads(json.dumps(meta["config"])), "config")
+        if differs is None and old.get("plan") != meta["plan"]:
+            old_plan = old.get("plan") or []
+            differs = (f"the plan has {len(old_plan)} runs there, {len(plan)} now" if len(old_plan) != len(plan) else
+                       "the runs' seeds differ (another --seed)")
+        if differs is not None:
+            raise StudyError(f"{out} holds a study with another config, seed or run count ({differs}); "
+                             f"--resume needs the same")
     try:
         if overwrite and meta_file.exists():
             for name in (*_OUTPUTS, META_FILE):

@@ -1,6 +1,7 @@
 """The study runner: outputs, determinism across executors, resume, interruption, re-plotting."""
 
 import json
+from dataclasses import replace
 import subprocess
 import sys
 
@@ -91,6 +92,14 @@ def test_resume_skips_finished_runs_and_refuses_to_clobber(paper_config, tmp_pat
     assert victim.exists() and len(rows) == 8 and read_csv(tmp_path / "summary.csv") == before
     with pytest.raises(StudyError, match="another config, seed or run count"):
         run_study(paper_config, tmp_path, runs=3, executor="inline", progress=False, resume=True)
+    # the message says what differs
+    with pytest.raises(StudyError, match=r"\(the plan has 8 runs there, 12 now\)"):
+        run_study(paper_config, tmp_path, runs=3, executor="inline", progress=False, resume=True)
+    with pytest.raises(StudyError, match=r"\(the runs' seeds differ \(another --seed\)\)"):
+        run_study(paper_config, tmp_path, runs=2, seed=99, executor="inline", progress=False, resume=True)
+    with pytest.raises(StudyError, match=r"\(config\.study\.steps: \d+ there, 7 now\)"):
+        run_study(replace(paper_config, study=replace(paper_config.study, steps=7)), tmp_path, runs=2, executor="inline",
+                  progress=False, resume=True)
 
 
 def test_an_interrupted_study_keeps_its_finished_runs(paper_config, tmp_path, monkeypatch):
