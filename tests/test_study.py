@@ -98,8 +98,8 @@ def test_resume_skips_finished_runs_and_refuses_to_clobber(paper_config, tmp_pat
     with pytest.raises(StudyError, match=r"\(the runs' seeds differ \(another --seed\)\)"):
         run_study(paper_config, tmp_path, runs=2, seed=99, executor="inline", progress=False, resume=True)
     with pytest.raises(StudyError, match=r"\(config\.study\.steps: \d+ there, 7 now\)"):
-        run_study(replace(paper_config, study=replace(paper_config.study, steps=7)), tmp_path, runs=2, executor="inline",
-                  progress=False, resume=True)
+        shorter = replace(paper_config, study=replace(paper_config.study, steps=7))
+        run_study(shorter, tmp_path, runs=2, executor="inline", progress=False, resume=True)
 
 
 def test_an_interrupted_study_keeps_its_finished_runs(paper_config, tmp_path, monkeypatch):
