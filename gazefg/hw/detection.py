@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import DeviceError
 from ..perception import Intrinsics, MarkerDetector, PanCamera, Perception
-from ..perception.detect import quad_centre
+from ..perception.detect import quad_centre, quad_side
 from .devices import Frame
 from .robot import Detected
 
@@ -192,7 +192,7 @@ class MarkerPerception:
                 bearing_rad: float) -> dict:
         """One decoded marker, JSON-ready; ``corners``, ``centre`` in frame pixels; ``bearing_rad`` robot
         frame, from the mount."""
-        side_px = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
+        side_px = quad_side(corners)
         record = {"camera": imaging.name, "marker_id": det.marker_id, "landmark": landmark,
                   "centre_px": [round(float(v), 3) for v in centre], "side_px": round(side_px, 2),
                   "bearing_deg": round(math.degrees(bearing_rad), 4), "refined": det.refined}

@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..errors import ConfigError
-    from .detect import MarkerDetector
+    from .detect import MarkerDetector, quad_side
     from .geometry import Intrinsics, PanCamera
 
     detector = MarkerDetector(args.marker, known_ids=_ids(args.ids))
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         for det in sorted(report.detections, key=lambda d: d.marker_id):
             u, v = det.centre
             bearing_deg = np.degrees(camera.bearing(u, pan_rad))
-            size = np.mean(np.linalg.norm(det.corners - np.roll(det.corners, 1, axis=0), axis=1))
+            size = quad_side(det.corners)
             print(f"  {det.marker_id:>5} {u:>9.2f} {v:>9.2f} {bearing_deg:>14.3f} {size:>10.1f}  "
                   f"{'yes' if det.refined else 'no'}")
         for payload in report.unknown:

@@ -32,6 +32,12 @@ _TEMPLATE_PX = 120
 _ECC_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 1e-4)
 
 
+def quad_side(corners: np.ndarray) -> float:
+    """Mean side length of a quad given by its four corners in order (4, 2), px."""
+    c = np.asarray(corners, dtype=float)
+    return float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1)))
+
+
 def quad_centre(corners: np.ndarray) -> np.ndarray:
     """Image of the centre of a square seen in perspective: where its diagonals cross, shape (2,), px.
 
@@ -196,8 +202,7 @@ def _one_line(exc: Exception) -> str:
 def _align(gray: np.ndarray, corners: np.ndarray, pattern: MarkerPattern) -> np.ndarray | None:
     """Corners of ``pattern`` aligned to ``gray`` by ECC from the initial ``corners``; ``None`` when
     the alignment fits poorly or moves a corner implausibly far (more than a module)."""
-    side_px = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
-    module_px = side_px / pattern.code_modules
+    module_px = quad_side(corners) / pattern.code_modules
     scale = int(max(1, min(round(module_px), _TEMPLATE_PX // pattern.modules.shape[0])))
     template = pattern.image(scale).astype(np.float32)
     template_corners = pattern.code_corners(scale).astype(np.float32)
