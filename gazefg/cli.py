@@ -44,7 +44,13 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``gazefg`` console script; returns the process exit code."""
     args = build_parser().parse_args(argv)
     try:
-        return int(args._run(args) or 0)
+        code = int(args._run(args) or 0)
+        sys.stdout.flush()  # here, so a reader that went away (``| head``) is caught below
+        return code
+    except BrokenPipeError:
+        # The reader has what it wanted: no error, and no second one when Python flushes at exit.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (GazefgError, OSError) as exc:  # OSError: a file the command reads or writes (disk full, permissions)
         if os.environ.get("GAZEFG_DEBUG"):
             raise

@@ -1,5 +1,6 @@
 """The pybullet study config and its extras script run end to end (tiny: 1 run, few steps, low resolution)."""
 
+import os
 import re
 import subprocess
 import sys
@@ -103,3 +104,14 @@ def test_detect_cli_prints_the_marker_and_its_bearing(tmp_path):
     missing = subprocess.run([sys.executable, "-m", "gazefg.cli", "detect", str(tmp_path / "nope.png")],
                              capture_output=True, text=True, cwd=ROOT)
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1 and "image file not found" in missing.stderr
+
+
+def test_output_cut_short_by_its_reader_is_not_an_error(tmp_path):
+    """``gazefg detect ... | head -1``: the reader closes the pipe early (2000 images print ~130 kB, more
+    than a pipe holds); no "Broken pipe" error, exit status 0."""
+    cv2.imwrite(str(tmp_path / "b.png"), np.zeros((48, 64, 3), np.uint8))
+    command = f"set -o pipefail; {sys.executable} -m gazefg.cli detect {' '.join(['b.png'] * 2000)} | head -1"
+    done = subprocess.run(command, shell=True, capture_output=True, text=True, cwd=tmp_path, executable="/bin/bash",
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.stdout.startswith("b.png: 64×48") and done.stdout.count("\n") == 1
+    assert done.stderr == "" and done.returncode == 0
