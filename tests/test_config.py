@@ -210,3 +210,17 @@ def test_cli_run_names_a_bad_seed(tmp_path):
     result = run_cli("run", str(PAPER), "--seed", "-1", "--out", str(tmp_path / "o"))
     assert result.returncode == 2 and result.stderr == "gazefg: error: --seed must be >= 0, got -1\n"
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--executor", "bogus"], "--executor: unknown executor 'bogus'; registered: inline, process, distributed"),
+    (["--executor", "inline", "--scheduler", "tcp://x:1"],
+     "--scheduler: executor 'inline' runs no cluster; use --executor distributed"),
+    (["--executor", "inline", "--jobs", "0"], "--jobs: must be >= 1, got 0"),
+])
+def test_cli_study_names_a_bad_executor_option(tmp_path, capsys, options, message):
+    from gazefg.cli import main
+
+    assert main(["study", str(PAPER), "--out", str(tmp_path / "o"), *options]) == 2
+    assert capsys.readouterr().err == f"gazefg: error: {message}\n"
+    assert not (tmp_path / "o").exists()

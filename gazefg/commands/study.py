@@ -23,16 +23,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..config import load_config
-    from ..errors import StudyError
+    from ..errors import ConfigError, StudyError
     from ..report import load_results
-    from ..study import run_study
+    from ..study import EXECUTORS, run_study
     from .plot import report
 
     if args.resume and args.overwrite:
         raise StudyError("--resume and --overwrite contradict each other; choose one")
+    executor = args.executor or ("distributed" if args.scheduler else "process")
+    try:  # the options first, each error naming its option, before the config is even read
+        EXECUTORS.cls(executor)
+        EXECUTORS.check_params(executor, {"jobs": args.jobs, **({} if args.scheduler is None else {"scheduler": ""})})
+    except ConfigError as exc:
+        if exc.key == "scheduler":
+            raise ConfigError(f"executor {executor!r} runs no cluster; use --executor distributed",
+                              key="--scheduler") from None
+        raise ConfigError(exc.message, key="--executor") from None
+    if args.jobs is not None and args.jobs < 1:
+        raise ConfigError(f"must be >= 1, got {args.jobs}", key="--jobs")
     config = load_config(args.config)
     try:
-        executor = args.executor or ("distributed" if args.scheduler else "process")
         run_study(config, args.out, runs=args.runs, seed=args.seed, resume=args.resume, overwrite=args.overwrite,
                   executor=executor, jobs=args.jobs, progress=not args.no_progress, scheduler=args.scheduler)
     except KeyboardInterrupt:
