@@ -207,5 +207,11 @@ def executed_control(control: Control, control_cov: np.ndarray, draw: np.ndarray
     Q = effective_control_cov(control.v, control.omega, control_cov)
     if not Q.any():
         return control
-    noise = np.linalg.cholesky(Q) @ np.asarray(draw, dtype=float)
+    try:
+        root = np.linalg.cholesky(Q)
+    except np.linalg.LinAlgError:  # semi-definite (e.g. no noise on v): the factor with a zero pivot
+        l11 = np.sqrt(Q[0, 0])
+        l21 = Q[1, 0] / l11 if l11 > 0.0 else 0.0
+        root = np.array([[l11, 0.0], [l21, np.sqrt(max(Q[1, 1] - l21 * l21, 0.0))]])
+    noise = root @ np.asarray(draw, dtype=float)
     return Control(control.v + float(noise[0]), control.omega + float(noise[1]))

@@ -100,6 +100,16 @@ def test_executed_control_is_the_command_plus_cholesky_of_Q_times_the_draw():
     assert models.executed_control(u, np.zeros((2, 2)), draw) == u
 
 
+@pytest.mark.parametrize("Q", [np.diag([0.0, 0.02]), np.diag([0.01, 0.0]), np.array([[0.01, 0.01], [0.01, 0.01]])],
+                         ids=["no-v-noise", "no-omega-noise", "rank-one"])
+def test_executed_control_with_a_semi_definite_Q_has_exactly_that_covariance(Q):
+    """A singular Q (accepted by check_control_cov) has no Cholesky factor; the draws still have
+    covariance Q (Monte Carlo, 20 000 draws, tolerance 5 % of the largest variance)."""
+    draws = np.random.default_rng(0).standard_normal((20_000, 2))
+    got = np.array([models.executed_control(Control(0.1, 0.1), Q, d) for d in draws]) - (0.1, 0.1)
+    np.testing.assert_allclose(np.cov(got.T), Q, atol=0.05 * Q.max())
+
+
 @pytest.mark.parametrize("v,omega,dt", [(0.1, 0.0, 1.0), (0.2, 0.6, 1.0), (-0.15, -0.4, 0.5)])
 def test_control_between_inverts_the_motion_model(v, omega, dt):
     start = np.array([1.0, -2.0, 2.8])
