@@ -106,6 +106,21 @@ def test_detect_cli_prints_the_marker_and_its_bearing(tmp_path):
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1 and "image file not found" in missing.stderr
 
 
+@pytest.mark.parametrize("options, message", [
+    (["--cx", "nan"], "--cx: must be a finite column, px, got nan"),
+    (["--hfov-deg", "0"], r"--hfov-deg: must be in \(0, 180\), degrees, got 0.0"),
+    (["--pan-deg", "inf"], "--pan-deg: must be a finite angle, degrees, got inf"),
+    (["--marker", "foo"], "--marker: unknown marker kind 'foo'; allowed: qr, aruco"),
+    (["--marker", "aruco", "--ids", "3,99"], "--ids: marker id 99 does not exist in the ArUco dictionary"),
+])
+def test_detect_cli_names_a_bad_option(tmp_path, capsys, options, message):
+    from gazefg.cli import main
+
+    cv2.imwrite(str(tmp_path / "b.png"), np.zeros((48, 64, 3), np.uint8))
+    assert main(["detect", str(tmp_path / "b.png"), *options]) == 2
+    assert re.fullmatch(f"gazefg: error: {message}.*\n", capsys.readouterr().err)
+
+
 def test_output_cut_short_by_its_reader_is_not_an_error(tmp_path):
     """``gazefg detect ... | head -1``: the reader closes the pipe early (2000 images print ~130 kB, more
     than a pipe holds); no "Broken pipe" error, exit status 0."""

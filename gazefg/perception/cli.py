@@ -40,9 +40,17 @@ def run(args: argparse.Namespace) -> int:
 
     from ..errors import ConfigError
     from .detect import MarkerDetector, quad_side
+    from .markers import check_marker_ids
     from .geometry import Intrinsics, PanCamera
 
-    detector = MarkerDetector(args.marker, known_ids=_ids(args.ids))
+    for option, value, ok, what in (("--hfov-deg", args.hfov_deg, 0.0 < args.hfov_deg < 180.0, "in (0, 180), degrees"),
+                                    ("--pan-deg", args.pan_deg, np.isfinite(args.pan_deg), "a finite angle, degrees"),
+                                    ("--cx", args.cx, args.cx is None or np.isfinite(args.cx), "a finite column, px")):
+        if not ok:
+            raise ConfigError(f"must be {what}, got {value}", key=option)
+    ids = _ids(args.ids)
+    check_marker_ids(args.marker, ids or (), key="--marker", ids_key="--ids")
+    detector = MarkerDetector(args.marker, known_ids=ids)
     pan_rad = np.radians(args.pan_deg)
     for name in args.images:
         if not Path(name).is_file():

@@ -64,15 +64,16 @@ class MarkerPattern:
         return np.array([[a, a], [b, a], [b, b], [a, b]])
 
 
-def check_marker_ids(kind: str, marker_ids, key: str = "marker") -> None:
-    """Raise a :class:`ConfigError` unless ``kind`` is known and every id can be printed as one."""
+def check_marker_ids(kind: str, marker_ids, key: str = "marker", ids_key: str | None = None) -> None:
+    """Raise a :class:`ConfigError` unless ``kind`` is known and every id can be printed as one; the
+    error names ``key``, or ``ids_key`` (if given) for a bad id."""
     if kind not in MARKER_KINDS:
         raise ConfigError(f"unknown marker kind {kind!r}; allowed: {', '.join(MARKER_KINDS)}", key=key)
     for marker_id in marker_ids:
         if kind == "aruco" and not 0 <= int(marker_id) < _ARUCO_IDS:
             raise ConfigError(
                 f"marker id {marker_id} does not exist in the ArUco dictionary DICT_4X4_50 (ids 0–{_ARUCO_IDS - 1})",
-                key=key,
+                key=ids_key or key,
             )
 
 
