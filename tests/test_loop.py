@@ -27,6 +27,18 @@ def test_observations_use_last_steps_mode_and_the_first_uses_the_initial_mode(pa
     assert records[0].observed_mode == "c"
     assert [r.observed_mode for r in records[1:]] == [r.decision.mode for r in records[:-1]]
     assert len({r.decision.mode for r in records}) > 2  # the random policy did switch
+    # and the world really observed with those gazes (not only the record saying so)
+    gazes = []
+
+    class Spy(KinematicWorld):
+        def observe(self, gaze):
+            gazes.append(np.array(gaze))
+            return super().observe(gaze)
+
+    records = run_episode(Spy(scenario, rig), paper_config.make_belief(scenario, "ekf"), make_policy("random", rig),
+                          Navigator(4), rig, steps=30, seed=4, initial_mode="c")
+    for gaze, r in zip(gazes, records, strict=True):
+        np.testing.assert_array_equal(gaze, rig.gaze(r.observed_mode))
 
 
 def test_the_belief_is_predicted_with_the_odometry_not_the_command(paper_config, rig):
