@@ -122,6 +122,38 @@ def test_an_interrupted_study_keeps_its_finished_runs(paper_config, tmp_path, mo
     assert len(small(paper_config, tmp_path, resume=True)) == 8
 
 
+class InterruptedPool:
+    """An executor interrupted after handing out two results, with a third run completed meanwhile
+    (what a pool holds when Ctrl-C arrives): the runner must save all three."""
+
+    def __init__(self, jobs=None):
+        self._held = []
+
+    def imap(self, fn, items):
+        items = list(items)
+        yield fn(items[0])
+        yield fn(items[1])
+        self._held = [fn(items[2])]
+        raise KeyboardInterrupt
+
+    def finished(self):
+        held, self._held = self._held, []
+        return iter(held)
+
+    def shutdown(self):
+        pass
+
+
+def test_runs_completed_when_the_interrupt_came_are_saved_too(paper_config, tmp_path, monkeypatch):
+    from gazefg.study import EXECUTORS
+
+    monkeypatch.setitem(EXECUTORS.table, "interrupted", "test_study:InterruptedPool")
+    with pytest.raises(KeyboardInterrupt):
+        run_study(paper_config, tmp_path, runs=2, executor="interrupted", progress=False)
+    assert len(list((tmp_path / "runs").glob("*.json"))) == 3
+    assert len(read_csv(tmp_path / "summary.csv")) == 3  # the combined table written on the way out
+
+
 def test_cli_study_then_plot(tmp_path):
     out = tmp_path / "out"
     done = subprocess.run([sys.executable, "-m", "gazefg.cli", "study", str(PAPER), "--out", str(out), "--runs", "2",
