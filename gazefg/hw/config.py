@@ -303,7 +303,7 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
     max_failures = cams.get("max_consecutive_failures", int, 5, lambda v: v >= 1, "an integer >= 1")
     camera_options: dict[str, Any] = {}
     if backend == "genicam":
-        cti = cams.get("cti", str, what='the GenTL producer (.cti) of the cameras, e.g. FLIR\'s Spinnaker_GenTL.cti; '
+        cti = cams.get("cti", str, what='the GenTL producer (.cti) of the cameras, e.g. FLIR\'s FLIR_GenTL.cti; '
                                          f'"{VIKY}" for the genicam wheel\'s simulated cameras')
         camera_options["cti"] = cti if cti == VIKY else str(_path(cti, base_dir))
         for name, kinds in (("width", int), ("height", int), ("pixel_format", str), ("exposure_us", (int, float)),
@@ -404,7 +404,7 @@ bearing_sigma_deg = 0.1         # one camera's bearing noise: pan resolution, ca
 
 [cameras]
 backend = "genicam"             # "genicam" (harvesters), "opencv" (VideoCapture) or "replay"
-cti = "/opt/spinnaker/lib/spinnaker-gentl/Spinnaker_GenTL.cti"
+cti = "/opt/spinnaker/lib/spinnaker-gentl/FLIR_GenTL.cti"
 timeout_s = 0.5                 # a frame later than this is reported missing for that step
 max_consecutive_failures = 5    # then the robot stops
 

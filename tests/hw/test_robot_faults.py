@@ -309,3 +309,19 @@ def test_a_driver_crashing_mid_run_stops_the_base_releases_the_pans_and_finishes
     assert len(log.steps) == 2 and [f["device"] for f in log.faults if f["fatal"]] == ["run"]
     assert _base_stopped(rosbridge) and rosbridge.commands[0].v > 0  # it had been driving
     assert all(servo_bus.register(i, 64, 1) == 0 for i in (1, 2, 3))
+
+
+def test_the_printed_example_config_is_valid(tmp_path, capsys):
+    """What ``gazefg robot --example`` prints passes the config reader (with a scenario beside it)."""
+    import shutil
+    import tomllib
+
+    from gazefg.hw.config import robot_config_from_dict
+
+    from conftest import ROOT
+
+    assert main(["robot", "--example"]) == 0
+    example = capsys.readouterr().out
+    shutil.copy(ROOT / "studies" / "scenarios" / "prior-off.toml", tmp_path / "course.toml")
+    config = robot_config_from_dict(tomllib.loads(example), file=str(tmp_path / "robot.toml"), base_dir=tmp_path)
+    assert [c.name for c in config.cameras] == ["left", "middle", "right"] and config.policy["name"] == "active"
