@@ -18,10 +18,22 @@ SPD = np.array([[[0.5, 0.1], [0.1, 0.3]], [[0.04, -0.01], [-0.01, 0.09]], [[2.0,
 def test_two_by_two_closed_forms_match_numpy():
     np.testing.assert_allclose(gaussian.inv(SPD), np.linalg.inv(SPD))
     np.testing.assert_allclose(gaussian.logdet(SPD), np.linalg.slogdet(SPD)[1])
-    np.testing.assert_allclose(gaussian.cholesky(SPD), np.linalg.cholesky(SPD))
+    for cov in SPD:
+        np.testing.assert_allclose(gaussian.cholesky(cov.tolist()), np.linalg.cholesky(cov), rtol=1e-15)
     big = np.eye(3) * 2.0
     np.testing.assert_allclose(gaussian.inv(big), np.eye(3) / 2)
     assert np.isnan(gaussian.logdet(np.array([[1.0, 2.0], [2.0, 1.0]])))
+
+
+def test_cholesky_of_a_degenerate_or_invalid_covariance():
+    """A singular covariance gets its (exact) degenerate factor; one that is not a covariance gets
+    NaN — which the reward reports — rather than a ValueError from math.sqrt."""
+    singular = [[1.0, 2.0], [2.0, 4.0]]
+    factor = np.array(gaussian.cholesky(singular))
+    np.testing.assert_allclose(factor @ factor.T, singular)
+    assert factor[1, 1] == 0.0
+    for bad in ([[1.0, 2.0], [2.0, 1.0]], [[0.0, 0.0], [0.0, 1.0]], [[-1.0, 0.0], [0.0, 1.0]], [[np.nan, 0.0], [0.0, 1.0]]):
+        assert np.isnan(gaussian.cholesky(bad)).any(), bad
 
 
 def _general_update_kl(prior: np.ndarray, info: np.ndarray, info_vector: np.ndarray) -> np.ndarray:
@@ -35,26 +47,38 @@ def test_closed_form_bearing_kl_matches_the_general_update():
     """c + q·ι² against the update with Λ = HᵀH/σ², η = ι·Hᵀ/σ², for several Jacobians and ι."""
     H = np.array([[[-0.1, 0.5], [0.3, 0.2]], [[2.0, -1.0], [0.0, 0.4]], [[0.05, 0.0], [-0.7, -0.7]]])  # (L, U, 2)
     var = 0.05
-    c, q = gaussian.bearing_update_kl(SPD, H, var)
-    assert c.shape == q.shape == (3, 2)
-    for iota in (0.0, 0.3, -1.2):
-        info = H[..., :, None] * H[..., None, :] / var
-        want = _general_update_kl(SPD[:, None], info, iota * H / var)
-        np.testing.assert_allclose(c + q * iota**2, want, rtol=1e-10, atol=1e-14)
-    assert np.all(c > 0) and np.all(q > 0)
+    for cov, jacobians in zip(SPD, H):
+        for h in jacobians:
+            c, q = gaussian.bearing_update_kl(cov.tolist(), h.tolist(), var)
+            assert c > 0 and q > 0
+            for iota in (0.0, 0.3, -1.2):
+                want = _general_update_kl(cov, np.outer(h, h) / var, iota * h / var)
+                assert c + q * iota**2 == pytest.approx(want, rel=1e-10, abs=1e-14)
 
 
 @pytest.mark.parametrize("W", [np.diag([0.01, 0.02]), np.array([[0.02, 0.006], [0.006, 0.01]])])
 def test_closed_form_stereo_kl_matches_the_general_update(W):
     """c + ξᵀEξ against the update with Λ = n·W⁻¹, η = W⁻¹ξ, for one and three looks."""
-    counts = np.array([1.0, 3.0])
-    c, E = gaussian.stereo_update_kl(SPD, W, counts)
-    assert c.shape == (3, 2) and E.shape == (3, 2, 2, 2)
-    for xi in (np.zeros(2), np.array([0.05, -0.1]), np.array([-0.4, 0.3])):
-        info = counts[:, None, None] * np.linalg.inv(W)
-        want = _general_update_kl(SPD[:, None], info, np.linalg.solve(W, xi))
-        np.testing.assert_allclose(c + xi @ E @ xi, want, rtol=1e-10, atol=1e-14)
-    assert np.all(c > 0)
+    for cov in SPD:
+        for n in (1.0, 3.0):
+            c, E = gaussian.stereo_update_kl(cov.tolist(), W.tolist(), n)
+            assert c > 0
+            np.testing.assert_allclose(E, np.transpose(E), rtol=1e-12)
+            for xi in (np.zeros(2), np.array([0.05, -0.1]), np.array([-0.4, 0.3])):
+                want = _general_update_kl(cov, n * np.linalg.inv(W), np.linalg.solve(W, xi))
+                assert c + xi @ np.array(E) @ xi == pytest.approx(want, rel=1e-10, abs=1e-14)
+
+
+def test_closed_form_kl_terms_of_a_non_covariance_are_nan():
+    """Not a ValueError from math.log or a ZeroDivisionError: NaN, which the reward reports as an
+    EstimatorError naming the landmark."""
+    not_psd = [[1.0, 2.0], [2.0, 1.0]]
+    assert np.isnan(gaussian.bearing_update_kl(not_psd, [1.0, -1.0], 0.05)).all()
+    assert np.isnan(gaussian.bearing_update_kl([[np.nan, 0.0], [0.0, 1.0]], [1.0, 0.0], 0.05)).all()
+    c, E = gaussian.stereo_update_kl(not_psd, [[0.01, 0.0], [0.0, 0.01]], 3.0)
+    assert np.isnan(c) and np.isnan(E).all()
+    c, E = gaussian.stereo_update_kl([[-0.01, 0.0], [0.0, -0.01]], [[0.01, 0.0], [0.0, 0.01]], 1.0)  # det D = 0
+    assert np.isnan(c) and np.isnan(E).all()
 
 
 def test_kl_divergence_against_monte_carlo():

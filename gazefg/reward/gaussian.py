@@ -1,17 +1,25 @@
-"""Gaussian maths shared by every estimator's reward: linearised updates and KL divergences, batched.
+"""Gaussian maths shared by every estimator's reward: linearised updates and KL divergences.
 
-All functions broadcast over leading dimensions, so one call scores many samples, landmarks or
-modes. 2 × 2 matrices (a landmark's position) take closed forms: for the tiny batches of the reward,
-numpy's general LAPACK wrappers cost more in call overhead than in arithmetic.
+The batched functions broadcast over leading dimensions, so one call scores many samples,
+landmarks or modes; 2 × 2 matrices (a landmark's position) take closed forms, because for the tiny
+batches of the reward numpy's general LAPACK wrappers cost more in call overhead than in arithmetic.
+The KL terms of one landmark's update (:func:`bearing_update_kl`, :func:`stereo_update_kl`) are
+closed forms on plain floats: a decision needs them for two landmarks and a few observation sets,
+some sixty multiplications in all, which numpy would spend ~25 µs of call overhead on and Python
+floats ~5 µs. The work per Monte-Carlo draw stays batched in numpy (``mi.landmark_kl_samples``).
 """
 
 from __future__ import annotations
+
+import math
+from collections.abc import Sequence
 
 import numpy as np
 
 __all__ = ["inv", "logdet", "cholesky", "kl_shift_terms", "kl_of_shift", "bearing_update_kl", "stereo_update_kl"]
 
-_ADJUGATE_SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])
+#: A 2 × 2 matrix as nested floats, ``((a₀₀, a₀₁), (a₁₀, a₁₁))`` — what ``ndarray.tolist()`` gives.
+Matrix2 = Sequence[Sequence[float]]
 
 
 def inv(A: np.ndarray) -> np.ndarray:
@@ -39,18 +47,19 @@ def logdet(A: np.ndarray) -> np.ndarray:
     return np.log(np.where(det > 0, det, np.nan))
 
 
-def cholesky(A: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factor of (..., d, d) positive-definite matrices (closed form for d = 2)."""
-    A = np.asarray(A, dtype=float)
-    if A.shape[-1] != 2:
-        return np.linalg.cholesky(A)
-    out = np.zeros_like(A)
-    l11 = np.sqrt(A[..., 0, 0])
-    l21 = A[..., 1, 0] / l11
-    out[..., 0, 0] = l11
-    out[..., 1, 0] = l21
-    out[..., 1, 1] = np.sqrt(A[..., 1, 1] - l21 * l21)
-    return out
+def cholesky(cov: Matrix2) -> Matrix2:
+    """Lower Cholesky factor L (``LLᵀ = Σ``) of a 2 × 2 covariance as nested floats, m.
+
+    A singular Σ whose first variance is positive gets its degenerate factor; a first variance
+    that is not positive, or a Σ that is not positive semi-definite, gives NaN entries.
+    """
+    (a, _), (b, d) = cov
+    if not a > 0.0:
+        return (math.nan, 0.0), (math.nan, math.nan)
+    l11 = math.sqrt(a)
+    l21 = b / l11
+    rest = d - l21 * l21
+    return (l11, 0.0), (l21, math.sqrt(rest) if rest >= 0.0 else math.nan)
 
 
 def kl_shift_terms(cov_q: np.ndarray, cov_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -75,47 +84,59 @@ def kl_of_shift(const: np.ndarray, p_inv: np.ndarray, shift: np.ndarray) -> np.n
     return const + 0.5 * np.sum((shift[..., None, :] @ p_inv)[..., 0, :] * shift, axis=-1)
 
 
-def bearing_update_kl(cov: np.ndarray, jacobian: np.ndarray, var: float) -> tuple[np.ndarray, np.ndarray]:
-    """KL terms of 2-D Gaussian priors after one scalar observation (a bearing), in closed form.
+def bearing_update_kl(cov: Matrix2, jacobian: Sequence[float], var: float) -> tuple[float, float]:
+    """KL terms of a 2-D Gaussian prior after one scalar observation (a bearing), in closed form.
 
-    For a prior Σ (L, 2, 2) and an observation ``z = h(x) + noise`` linearised at the mean with
-    Jacobian H (L, U, 2), noise variance σ²: let ``β = HΣHᵀ/σ²``. The update adds ``Λ = HᵀH/σ²`` and
-    ``η = ι·Hᵀ/σ²`` for an innovation ι; then ``det(I + ΣΛ) = 1 + β``, ``Σ_post Hᵀ = ΣHᵀ/(1 + β)``,
-    and KL(posterior ‖ prior) = ``c + q·ι²`` with
+    For a prior Σ and an observation ``z = h(x) + noise`` linearised at the mean with Jacobian H (2,),
+    noise variance σ²: let ``β = HΣHᵀ/σ²``. The update adds ``Λ = HᵀH/σ²`` and ``η = ι·Hᵀ/σ²`` for an
+    innovation ι; then ``det(I + ΣΛ) = 1 + β``, ``Σ_post Hᵀ = ΣHᵀ/(1 + β)``, and
+    KL(posterior ‖ prior) = ``c + q·ι²`` with
 
         c = ½·(ln(1 + β) − β/(1 + β)),    q = ½·β / (σ²·(1 + β)²).
 
+    Args:
+        cov: Σ as nested floats ``((Σ₀₀, Σ₀₁), (Σ₁₀, Σ₁₁))`` (``ndarray.tolist()``), m².
+        jacobian: H, rad/m.
+        var: σ², rad².
     Returns:
-        ``c`` (L, U), nats, and ``q`` (L, U), nats/rad².
+        ``c``, nats, and ``q``, nats/rad²; both NaN if Σ is not a covariance (β ≤ −1 or NaN).
     """
-    beta = ((jacobian @ cov)[..., None, :] @ jacobian[..., :, None])[..., 0, 0]
-    beta /= var
-    grow = beta + 1.0
+    (a, b), (b_, d) = cov
+    hx, hy = jacobian
+    beta = (hx * (hx * a + hy * b_) + hy * (hx * b + hy * d)) / var
+    if not beta > -1.0:
+        return math.nan, math.nan
+    grow = 1.0 + beta
     ratio = beta / grow
-    return 0.5 * (np.log(grow) - ratio), (0.5 / var) * ratio / grow
+    return 0.5 * (math.log(grow) - ratio), 0.5 / var * ratio / grow
 
 
-def stereo_update_kl(cov: np.ndarray, noise_cov: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """KL terms of 2-D Gaussian priors after n direct looks at the point, in closed form.
+def stereo_update_kl(cov: Matrix2, noise_cov: Matrix2, count: float) -> tuple[float, Matrix2]:
+    """KL terms of a 2-D Gaussian prior after n direct looks at the point, in closed form.
 
-    For a prior Σ (L, 2, 2) and n looks ``z_i = x + noise`` with noise W (2, 2): the update adds
-    ``Λ = n·W⁻¹`` and ``η = W⁻¹ξ``, ξ the sum of the n innovations ``z_i − μ``. With
-    ``D = W + nΣ``: ``det(I + ΣΛ) = det D / det W``, ``tr (I + ΣΛ)⁻¹ = tr(W D⁻¹)`` and the posterior
-    mean moves by ``Σ D⁻¹ ξ``, so KL(posterior ‖ prior) = ``c + ξᵀ E ξ`` with
+    For a prior Σ and n looks ``z_i = x + noise`` with noise W: the update adds ``Λ = n·W⁻¹`` and
+    ``η = W⁻¹ξ``, ξ the sum of the n innovations ``z_i − μ``. With ``D = W + nΣ``:
+    ``det(I + ΣΛ) = det D / det W``, ``tr (I + ΣΛ)⁻¹ = tr(W D⁻¹)`` and the posterior mean moves by
+    ``Σ D⁻¹ ξ``, so KL(posterior ‖ prior) = ``c + ξᵀ E ξ`` with
 
         c = ½·(tr(W D⁻¹) − 2 + ln(det D / det W)),    E = ½·D⁻¹ Σ D⁻¹.
 
     Args:
-        counts: the numbers of looks n, shape (S,).
+        cov: Σ as nested floats (``ndarray.tolist()``), m².
+        noise_cov: W, likewise, m².
+        count: the number of looks n.
     Returns:
-        ``c`` (L, S), nats, and ``E`` (L, S, 2, 2), nats/m².
+        ``c``, nats, and ``E`` as nested floats, nats/m²; all NaN if ``det D ≤ 0`` (Σ is not a covariance).
     """
-    cov = np.asarray(cov, dtype=float)[:, None]  # (L, 1, 2, 2)
-    D = counts[:, None, None] * cov + noise_cov  # (L, S, 2, 2), symmetric
-    det = D[..., 0, 0] * D[..., 1, 1] - D[..., 0, 1] * D[..., 1, 0]
-    D_inv = D[..., ::-1, ::-1] * _ADJUGATE_SIGNS  # adj D = [[d, −b], [−c, a]] (transposed: D is symmetric)
-    trace = D_inv.reshape(D.shape[:-2] + (4,)) @ noise_cov.reshape(4)  # tr(W adj D)
-    D_inv /= det[..., None, None]
-    trace /= det
-    det /= noise_cov[0, 0] * noise_cov[1, 1] - noise_cov[0, 1] * noise_cov[1, 0]
-    return 0.5 * (trace - 2.0 + np.log(det)), 0.5 * (D_inv @ cov @ D_inv)
+    (a, b), (b_, d) = cov
+    (w00, w01), (w10, w11) = noise_cov
+    D00, D01, D10, D11 = count * a + w00, count * b + w01, count * b_ + w10, count * d + w11
+    det = D00 * D11 - D01 * D10
+    if not det > 0.0:
+        return math.nan, ((math.nan, math.nan), (math.nan, math.nan))
+    i00, i01, i10, i11 = D11 / det, -D01 / det, -D10 / det, D00 / det  # D⁻¹ = adj D / det D
+    trace = w00 * i00 + w01 * i10 + w10 * i01 + w11 * i11
+    c = 0.5 * (trace - 2.0 + math.log(det / (w00 * w11 - w01 * w10)))
+    t00, t01, t10, t11 = i00 * a + i01 * b_, i00 * b + i01 * d, i10 * a + i11 * b_, i10 * b + i11 * d  # D⁻¹Σ
+    return c, ((0.5 * (t00 * i00 + t01 * i10), 0.5 * (t00 * i01 + t01 * i11)),
+               (0.5 * (t10 * i00 + t11 * i10), 0.5 * (t10 * i01 + t11 * i11)))

@@ -22,6 +22,7 @@ needs only a few numbers per observation set and one quadratic form per draw
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -93,7 +94,6 @@ class HypotheticalObservations(NamedTuple):
                 + np.moveaxis(self.stereo_sum, 0, -1) @ self.stereo_info.T)
 
 
-_TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (dx, dy) @ _TURN = (−dy, dx)
 _MODE_SHIFT = 4.0 * np.pi  # separates the modes' runs of cone edges (see _RigConstants)
 
 
@@ -166,7 +166,8 @@ def draw_positions(means: np.ndarray, covs: np.ndarray, n_modes: int, samples: i
                    rng: np.random.Generator) -> np.ndarray:
     """K independent draws per landmark and mode from N(μ, Σ): shape (L, K, M, 2)."""
     L = len(means)
-    draws = rng.standard_normal((L, samples * n_modes, 2)) @ cholesky(covs).swapaxes(-1, -2)
+    factors = np.array([cholesky(c) for c in covs.tolist()]).swapaxes(-1, -2).copy()  # Lᵀ, contiguous: faster
+    draws = rng.standard_normal((L, samples * n_modes, 2)) @ factors
     draws += means[:, None, :]
     return draws.reshape(L, samples, n_modes, 2)
 
@@ -213,11 +214,18 @@ def hypothetical_observations(
     else:
         column = const.column_by_code[rig.visible_per_mode(draws) @ const.powers]  # (L, K, M)
 
-    # Bearings: H = [−dy, dx]/‖d‖² at the mean (models.bearing_jacobian), the innovation wrapped.
-    d = means[:, None, :] if const.centred else means[:, None, :] - const.origins  # (L, U, 2)
-    jacobian = d @ _TURN  # [−dy, dx]
-    jacobian /= np.maximum(d[..., None, :] @ d[..., :, None], 1e-12)[..., 0]  # ‖d‖²
-    predicted = np.arctan2(d[..., 1], d[..., 0])  # (L, U)
+    # Bearings: H = [−dy, dx]/‖d‖² at the mean (models.bearing_jacobian, ‖d‖² floored alike) and the
+    # predicted bearing, per landmark and camera position on floats (a handful: see .gaussian).
+    jacobian_rows, predicted_rows = [], []
+    origins = const.origins.tolist()
+    for mx, my in means.tolist():
+        for ox, oy in origins:
+            dx, dy = mx - ox, my - oy
+            r2 = max(dx * dx + dy * dy, 1e-12)  # NaN stays NaN
+            jacobian_rows.append((-dy / r2, dx / r2))
+            predicted_rows.append(math.atan2(dy, dx))
+    jacobian = np.array(jacobian_rows).reshape(L, U, 2)
+    predicted = np.array(predicted_rows).reshape(L, U)
     noise = rng.standard_normal((L, K, M))
     noise *= const.bearing_std
     if U == 1:
@@ -250,6 +258,29 @@ def hypothetical_observations(
                                     rig.bearing_var)
 
 
+def _kl_tables(covs: np.ndarray, hyp: HypotheticalObservations, rig: Rig) -> np.ndarray:
+    """c, q, E₀₀, E₀₁ + E₁₀, E₁₁ of every (landmark l, observation set v) at index l·V + v, shape
+    (5, L·V); column 0 (nothing seen) is zero. Per landmark on floats (see :mod:`.gaussian`)."""
+    U = hyp.bearing_jacobian.shape[1]
+    noise_cov, var = rig.stereo_cov.tolist(), rig.bearing_var
+    counts = hyp.pairs[1 + U :].tolist()
+    c: list[float] = []
+    q: list[float] = []
+    e00: list[float] = []
+    e01: list[float] = []
+    e11: list[float] = []
+    none_b, none_s = [0.0] * (1 + U), [0.0] * len(counts)  # nothing seen, or no such term
+    for cov, jacobians in zip(covs.tolist(), hyp.bearing_jacobian.tolist()):
+        bearings = [bearing_update_kl(cov, h, var) for h in jacobians]
+        stereos = [stereo_update_kl(cov, noise_cov, n) for n in counts]
+        c += [0.0] + [b[0] for b in bearings] + [s[0] for s in stereos]
+        q += [0.0] + [b[1] for b in bearings] + none_s
+        e00 += none_b + [E[0][0] for _, E in stereos]
+        e01 += none_b + [E[0][1] + E[1][0] for _, E in stereos]
+        e11 += none_b + [E[1][1] for _, E in stereos]
+    return np.array((c, q, e00, e01, e11))
+
+
 def landmark_kl_samples(
     means: np.ndarray, covs: np.ndarray, rig: Rig, samples: int, rng: np.random.Generator
 ) -> np.ndarray:
@@ -278,20 +309,14 @@ def landmark_kl_samples(
                          f"{covs.shape}")
     draws = draw_positions(means, covs, M, samples, rng)
     hyp = hypothetical_observations(rig, means, draws, rng)
-    U, V = hyp.bearing_jacobian.shape[1], len(hyp.pairs)
-    # table[:, l, v]: c, q, E₀₀, 2E₀₁, E₁₁ of landmark l's observation set v; column 0 (nothing) is zero.
-    table = np.zeros((5, L, V))
-    table[0, :, 1 : 1 + U], table[1, :, 1 : 1 + U] = bearing_update_kl(covs, hyp.bearing_jacobian, rig.bearing_var)
-    table[0, :, 1 + U :], E = stereo_update_kl(covs, rig.stereo_cov, hyp.pairs[1 + U :])
-    table[2, :, 1 + U :], table[3, :, 1 + U :], table[4, :, 1 + U :] = E[..., 0, 0], 2.0 * E[..., 0, 1], E[..., 1, 1]
     # Read at each draw's flat index l·V + column: one gather per table, contiguous results.
-    at = hyp.column + _grid(L, samples, M, V)[2]
-    c, q, e00, e01, e11 = table.reshape(5, -1).take(at, axis=1)
+    at = hyp.column + _grid(L, samples, M, len(hyp.pairs))[2]
+    c, q, e00, e01, e11 = _kl_tables(covs, hyp, rig).take(at, axis=1)
     sx, sy = hyp.stereo_sum[0], hyp.stereo_sum[1]
     e00 *= sx
     e01 *= sy
     e00 += e01
-    e00 *= sx  # E₀₀ξx² + 2E₀₁ξxξy
+    e00 *= sx  # E₀₀ξx² + (E₀₁ + E₁₀)ξxξy
     e11 *= sy
     e11 *= sy
     e00 += e11
