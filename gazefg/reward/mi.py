@@ -269,15 +269,24 @@ def _kl_tables(covs: np.ndarray, hyp: HypotheticalObservations, rig: Rig) -> np.
     e00: list[float] = []
     e01: list[float] = []
     e11: list[float] = []
-    none_b, none_s = [0.0] * (1 + U), [0.0] * len(counts)  # nothing seen, or no such term
+    none = [0.0] * (1 + U)  # no quadratic form in ξ: nothing seen, or a bearing
     for cov, jacobians in zip(covs.tolist(), hyp.bearing_jacobian.tolist()):
-        bearings = [bearing_update_kl(cov, h, var) for h in jacobians]
-        stereos = [stereo_update_kl(cov, noise_cov, n) for n in counts]
-        c += [0.0] + [b[0] for b in bearings] + [s[0] for s in stereos]
-        q += [0.0] + [b[1] for b in bearings] + none_s
-        e00 += none_b + [E[0][0] for _, E in stereos]
-        e01 += none_b + [E[0][1] + E[1][0] for _, E in stereos]
-        e11 += none_b + [E[1][1] for _, E in stereos]
+        c.append(0.0)
+        q.append(0.0)
+        for h in jacobians:
+            c_v, q_v = bearing_update_kl(cov, h, var)
+            c.append(c_v)
+            q.append(q_v)
+        e00 += none
+        e01 += none
+        e11 += none
+        for n in counts:
+            c_v, ((a, b), (b_, d)) = stereo_update_kl(cov, noise_cov, n)
+            c.append(c_v)
+            q.append(0.0)
+            e00.append(a)
+            e01.append(b + b_)
+            e11.append(d)
     return np.array((c, q, e00, e01, e11))
 
 
