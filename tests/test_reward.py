@@ -1,6 +1,8 @@
 """The MI reward: Gaussian helpers, the vectorised hypothetical update against filterpy, the closed
 form of the linear-Gaussian case, and the total reward."""
 
+import warnings
+
 import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
@@ -197,14 +199,18 @@ def test_landmark_out_of_every_cone_has_zero_gain(rig, rng):
 )
 def test_a_belief_that_is_not_a_gaussian_is_a_clear_error(rig_name, mean, cov):
     """Not a traceback from inside numpy (a NaN direction used to index past the cone table), nor
-    silent NaN gains for the policy to take the argmax of: one EstimatorError naming the landmark."""
+    silent NaN gains for the policy to take the argmax of: one EstimatorError naming the landmark.
+    NaN and a covariance that is not one raise no numpy RuntimeWarning first (an infinite mean
+    still does: ∞ − ∞ in the innovations)."""
     rig = Rig.paper()
     if rig_name == "offset-cameras":
         rig = Rig(tuple(Camera(c.name, c.fov_rad, c.range_m, (0.1, 0.0)) for c in rig.cameras), rig.modes)
     means = np.array([[2.0, 0.0], mean])
     covs = np.array([np.eye(2) * 0.1, cov])
-    with np.errstate(invalid="ignore"), pytest.raises(EstimatorError, match=r"landmark 2 is not finite"):
-        landmark_information_gains(means, covs, rig, 10, np.random.default_rng(0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore" if np.isinf(mean).any() else "error")
+        with pytest.raises(EstimatorError, match=r"landmark 2 is not finite"):
+            landmark_information_gains(means, covs, rig, 10, np.random.default_rng(0))
 
 
 def test_bearing_gain_is_smaller_than_stereo_gain():

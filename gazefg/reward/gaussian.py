@@ -3,10 +3,11 @@
 The batched functions broadcast over leading dimensions, so one call scores many samples,
 landmarks or modes; 2 × 2 matrices (a landmark's position) take closed forms, because for the tiny
 batches of the reward numpy's general LAPACK wrappers cost more in call overhead than in arithmetic.
-The KL terms of one landmark's update (:func:`bearing_update_kl`, :func:`stereo_update_kl`) are
-closed forms on plain floats: a decision needs them for two landmarks and a few observation sets,
-some sixty multiplications in all, which numpy would spend ~25 µs of call overhead on and Python
-floats ~5 µs. The work per Monte-Carlo draw stays batched in numpy (``mi.landmark_kl_samples``).
+The KL terms of one landmark's update (:func:`bearing_update_kl`, :func:`stereo_update_kl`) and
+its Cholesky factor are closed forms on plain floats: a decision needs them for two landmarks and a
+few observation sets, some sixty multiplications in all, on which batched numpy spent ~30 µs of
+call overhead and Python floats spend under 10 µs. The work per Monte-Carlo draw — everything that
+grows with the number of draws — stays batched in numpy (``mi.landmark_kl_samples``).
 """
 
 from __future__ import annotations

@@ -348,7 +348,7 @@ def landmark_information_gains(
             (default 0 … L − 1).
     Raises:
         EstimatorError: if a gain is not finite — a landmark's mean or covariance is not finite, or
-            its covariance has a negative eigenvalue (its draws come out NaN; numpy may warn first).
+            its covariance is not positive semi-definite (its draws come out NaN).
     """
     if int(samples) != samples or samples < 1:
         raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
