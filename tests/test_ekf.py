@@ -61,17 +61,20 @@ def test_copy_is_independent_and_empty_update_is_a_no_op():
     np.testing.assert_array_equal(b.landmarks()[1], before[1])
 
 
-def test_what_if_moments_equal_filterpys_prediction():
+@pytest.mark.parametrize("control,dt", [((0.1, 0.4), 1.0), ((-0.2, -1.3), 0.5), ((0.0, 0.0), 1.0)])
+@pytest.mark.parametrize("control_cov", [Q, np.array([[0.01, 0.004], [0.004, 0.02]])], ids=["diagonal", "correlated"])
+def test_what_if_moments_equal_filterpys_prediction(control, dt, control_cov):
     """The policy scores modes on a copy just predicted: the predicted moments it reads for a few
-    landmarks equal what filterpy's predict gives once the prediction is applied."""
-    b = ekf()
+    landmarks (written out on floats) equal what filterpy's predict gives once the prediction is
+    applied with the models' vectorised transition and Jacobians."""
+    b = make_estimator("ekf", MEANS, COVS, control_cov=control_cov)
     b.update([Observation(0, "stereo", np.array([2.1, 0.1]), np.eye(2) * 0.01, (0, 1))])
     what_if = b.copy()
-    what_if.predict(Control(0.1, 0.4), 1.0)
+    what_if.predict(Control(*control), dt)
     m, c = what_if.moments([1, 0])
     settled = what_if.landmarks()  # applies filterpy's predict
-    np.testing.assert_allclose(m, settled[0][[1, 0]], atol=1e-14)
-    np.testing.assert_allclose(c, settled[1][[1, 0]], atol=1e-14)
+    np.testing.assert_allclose(m, settled[0][[1, 0]], rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(c, settled[1][[1, 0]], rtol=1e-15, atol=1e-15)
     np.testing.assert_allclose(b.landmarks()[0][1], MEANS[1])  # the original did not move
 
 

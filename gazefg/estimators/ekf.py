@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -9,8 +10,8 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from ..belief import BeliefBase, as_prior, check_control_cov, check_landmarks, check_scored
 from ..errors import EstimatorError
-from ..models import (PAPER_CONTROL_COV, angle_residual, bearing, bearing_jacobian, effective_control_cov, gaussian_entropy,
-                      stereo, stereo_jacobian, transition, transition_jacobians)
+from ..models import (PAPER_CONTROL_COV, angle_residual, bearing, bearing_jacobian, displacement, effective_control_cov,
+                      gaussian_entropy, stereo, stereo_jacobian, transition, transition_jacobians)
 from ..reward import landmark_information_gains
 from ..rig import Rig
 from ..types import Control, Observation
@@ -139,14 +140,34 @@ class EkfBelief(BeliefBase):
     # --- what-ifs --------------------------------------------------------------------------------
     def moments(self, landmarks: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         """Means (L, 2) and covariances (L, 2, 2) of some landmarks, a pending prediction included,
-        without touching the filters: ``x⁺ = f(x, û)``, ``P⁺ = F_s P F_sᵀ + F_u Q F_uᵀ``."""
+        without touching the filters: ``x⁺ = f(x, û)``, ``P⁺ = F_s P F_sᵀ + F_u Q F_uᵀ``.
+
+        The pending prediction is written out on floats for each landmark alone — the equations of
+        ``models.transition`` and ``transition_jacobians`` that :meth:`_settle` hands to filterpy:
+        the policy reads two landmarks per decision, and numpy's batched 2 × 2 algebra spent ~10 µs
+        of call overhead on them (``tests/test_ekf.py`` holds the two equal).
+        """
         chosen = [self._filters[j] for j in landmarks]
-        means = np.array([kf.x for kf in chosen])
-        covs = np.array([kf.P for kf in chosen])
         if self._pending is None:
-            return means, covs
-        moved, F_s, Q = self._prediction_terms(means, *self._pending)
-        return moved, F_s @ covs @ F_s.T + Q
+            return np.array([kf.x for kf in chosen]), np.array([kf.P for kf in chosen])
+        v, omega, dt = self._pending
+        dx, dy, dth = displacement(v, omega, dt)
+        c, s = math.cos(dth), math.sin(dth)  # F_s = R(−Δθ) = [[c, s], [−s, c]]
+        (q00, q01), (q10, q11) = effective_control_cov(v, omega, self.control_cov).tolist()
+        u0, u1 = -dt * c, dt * s  # F_u's v column; its ω column is dt·(y′, −x′)
+        means, covs = [], []
+        for kf in chosen:
+            x, y = kf.x.tolist()
+            (a, b), (b_, d) = kf.P.tolist()
+            mx, my = c * x + s * y - dx, -s * x + c * y - dy
+            w0, w1 = dt * my, -dt * mx
+            r00, r01, r10, r11 = c * a + s * b_, c * b + s * d, -s * a + c * b_, -s * b + c * d  # F_s P
+            t00, t01 = u0 * q00 + w0 * q10, u0 * q01 + w0 * q11  # F_u Q
+            t10, t11 = u1 * q00 + w1 * q10, u1 * q01 + w1 * q11
+            means.append((mx, my))
+            covs.append((((r00 * c + r01 * s) + (t00 * u0 + t01 * w0), (-r00 * s + r01 * c) + (t00 * u1 + t01 * w1)),
+                         ((r10 * c + r11 * s) + (t10 * u0 + t11 * w0), (-r10 * s + r11 * c) + (t10 * u1 + t11 * w1))))
+        return np.array(means), np.array(covs)
 
     def information_gains(
         self, landmarks: Sequence[int], rig: Rig, samples: int, rng: np.random.Generator
