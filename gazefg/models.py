@@ -29,12 +29,16 @@ __all__ = [
     "executed_control",
     "angle_residual",
     "PAPER_CONTROL_COV",
+    "BEARING_FLOOR_M2",
 ]
 
 #: The paper's control noise Q = diag(σv², σω²) = diag(0.01, 0.01), (m/s)² and (rad/s)²; read-only,
 #: so it can serve as a default argument.
 PAPER_CONTROL_COV = np.diag([0.01, 0.01])
 PAPER_CONTROL_COV.setflags(write=False)
+
+#: The floor of ‖d‖² in the bearing Jacobian :func:`bearing_jacobian`, m².
+BEARING_FLOOR_M2 = 1e-12
 
 
 def wrap_angle(angle_rad: np.ndarray | float, out: np.ndarray | None = None) -> np.ndarray:
@@ -170,11 +174,11 @@ def bearing(points: np.ndarray, origin: np.ndarray = (0.0, 0.0)) -> np.ndarray:
 def bearing_jacobian(points: np.ndarray, origin: np.ndarray = (0.0, 0.0)) -> np.ndarray:
     """Jacobian of :func:`bearing` with respect to the point: ``[−dy, dx]/‖d‖²``, shape (..., 1, 2).
 
-    At the origin itself the bearing is undefined; ‖d‖² is floored at 1e-12 m² so a belief sitting on
-    the sensor gives a huge but finite Jacobian instead of NaN.
+    At the origin itself the bearing is undefined; ‖d‖² is floored at :data:`BEARING_FLOOR_M2` so a
+    belief sitting on the sensor gives a huge but finite Jacobian instead of NaN.
     """
     d = np.asarray(points, dtype=float) - np.asarray(origin, dtype=float)
-    r2 = np.maximum(d[..., 0] ** 2 + d[..., 1] ** 2, 1e-12)
+    r2 = np.maximum(d[..., 0] ** 2 + d[..., 1] ** 2, BEARING_FLOOR_M2)
     return np.stack((-d[..., 1] / r2, d[..., 0] / r2), axis=-1)[..., None, :]
 
 

@@ -28,13 +28,18 @@ def test_two_by_two_closed_forms_match_numpy():
 
 
 def test_cholesky_of_a_degenerate_or_invalid_covariance():
-    """A singular covariance gets its (exact) degenerate factor; one that is not a covariance gets
-    NaN — which the reward reports — rather than a ValueError from math.sqrt."""
-    singular = [[1.0, 2.0], [2.0, 4.0]]
-    factor = np.array(gaussian.cholesky(singular))
-    np.testing.assert_allclose(factor @ factor.T, singular)
-    assert factor[1, 1] == 0.0
-    for bad in ([[1.0, 2.0], [2.0, 1.0]], [[0.0, 0.0], [0.0, 1.0]], [[-1.0, 0.0], [0.0, 1.0]], [[np.nan, 0.0], [0.0, 1.0]]):
+    """A singular covariance gets the (exact) factor of its degenerate Gaussian, also when rounding
+    puts it a hair below singular; one that is not a covariance gets NaN — which the reward reports —
+    rather than a ValueError from math.sqrt."""
+    rng = np.random.default_rng(8)
+    singular = [np.outer(v, v) for v in rng.normal(size=(2000, 2))] + [np.diag([0.0, 0.3]), np.diag([0.3, 0.0]),
+                                                                          np.zeros((2, 2))]
+    for cov in singular:
+        factor = np.array(gaussian.cholesky(cov.tolist()))
+        assert np.isfinite(factor).all() and factor[0, 1] == 0.0
+        np.testing.assert_allclose(factor @ factor.T, cov, rtol=1e-12, atol=1e-15)
+    for bad in ([[1.0, 2.0], [2.0, 1.0]], [[0.0, 0.5], [0.5, 1.0]], [[-1.0, 0.0], [0.0, 1.0]], [[1.0, 0.0], [0.0, -1e-3]],
+                [[np.nan, 0.0], [0.0, 1.0]], [[1.0, 0.0], [0.0, np.nan]]):
         assert np.isnan(gaussian.cholesky(bad)).any(), bad
 
 
@@ -211,6 +216,18 @@ def test_a_belief_that_is_not_a_gaussian_is_a_clear_error(rig_name, mean, cov):
         warnings.simplefilter("ignore" if np.isinf(mean).any() else "error")
         with pytest.raises(EstimatorError, match=r"landmark 2 is not finite"):
             landmark_information_gains(means, covs, rig, 10, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("cov", [np.diag([0.0, 0.3]), np.diag([0.3, 0.0]), np.outer([0.3, -0.4], [0.3, -0.4]),
+                                 np.zeros((2, 2))], ids=["no-x-spread", "no-y-spread", "a-line", "a-point"])
+def test_a_degenerate_gaussian_is_scored_not_rejected(rig, cov):
+    """A singular covariance is a Gaussian on a line or a point: finite, non-negative gains, no
+    warnings; the point's are zero, nothing to learn."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gains = landmark_information_gains(np.array([[1.5, 0.1]]), cov[None], rig, 200, np.random.default_rng(3))
+    assert np.isfinite(gains).all() and (gains >= -1e-12).all()
+    assert (gains == 0).all() if not cov.any() else (gains > 0).any()
 
 
 def test_bearing_gain_is_smaller_than_stereo_gain():

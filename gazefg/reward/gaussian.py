@@ -5,22 +5,26 @@ landmarks or modes; 2 × 2 matrices (a landmark's position) take closed forms, b
 batches of the reward numpy's general LAPACK wrappers cost more in call overhead than in arithmetic.
 The KL terms of one landmark's update (:func:`bearing_update_kl`, :func:`stereo_update_kl`) and
 its Cholesky factor are closed forms on plain floats: a decision needs them for two landmarks and a
-few observation sets, some sixty multiplications in all, on which batched numpy spent ~30 µs of
-call overhead and Python floats spend under 10 µs. The work per Monte-Carlo draw — everything that
-grows with the number of draws — stays batched in numpy (``mi.landmark_kl_samples``).
+few observation sets, some 150 multiplications in all, on which batched numpy spent ~25 µs of call
+overhead and Python floats spend ~8 µs. The work per Monte-Carlo draw — everything that grows with
+the number of draws — stays batched in numpy (``mi.landmark_kl_samples``).
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["inv", "logdet", "cholesky", "kl_shift_terms", "kl_of_shift", "bearing_update_kl", "stereo_update_kl"]
+__all__ = ["Matrix2", "inv", "logdet", "cholesky", "kl_shift_terms", "kl_of_shift", "bearing_update_kl",
+           "stereo_update_kl"]
 
 #: A 2 × 2 matrix as nested floats, ``((a₀₀, a₀₁), (a₁₀, a₁₁))`` — what ``ndarray.tolist()`` gives.
 Matrix2 = Sequence[Sequence[float]]
+
+_EPS = sys.float_info.epsilon
 
 
 def inv(A: np.ndarray) -> np.ndarray:
@@ -51,16 +55,20 @@ def logdet(A: np.ndarray) -> np.ndarray:
 def cholesky(cov: Matrix2) -> Matrix2:
     """Lower Cholesky factor L (``LLᵀ = Σ``) of a 2 × 2 covariance as nested floats, m.
 
-    A singular Σ whose first variance is positive gets its degenerate factor; a first variance
-    that is not positive, or a Σ that is not positive semi-definite, gives NaN entries.
+    A singular Σ (positive semi-definite) gets the factor of its degenerate Gaussian; a Σ that is
+    not positive semi-definite, or not finite, gives NaN entries.
     """
     (a, _), (b, d) = cov
-    if not a > 0.0:
-        return (math.nan, 0.0), (math.nan, math.nan)
-    l11 = math.sqrt(a)
-    l21 = b / l11
-    rest = d - l21 * l21
-    return (l11, 0.0), (l21, math.sqrt(rest) if rest >= 0.0 else math.nan)
+    if a > 0.0:
+        l11 = math.sqrt(a)
+        l21 = b / l11
+        rest = d - l21 * l21
+        if -4.0 * _EPS * d <= rest < 0.0:  # an exactly singular Σ, a rounding below zero
+            rest = 0.0
+        return (l11, 0.0), (l21, math.sqrt(rest) if rest >= 0.0 else math.nan)
+    if a == 0.0 and b == 0.0 and d >= 0.0:  # no spread along x
+        return (0.0, 0.0), (0.0, math.sqrt(d))
+    return (math.nan, 0.0), (math.nan, math.nan)
 
 
 def kl_shift_terms(cov_q: np.ndarray, cov_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -100,7 +108,9 @@ def bearing_update_kl(cov: Matrix2, jacobian: Sequence[float], var: float) -> tu
         jacobian: H, rad/m.
         var: σ², rad².
     Returns:
-        ``c``, nats, and ``q``, nats/rad²; both NaN if Σ is not a covariance (β ≤ −1 or NaN).
+        ``c``, nats, and ``q``, nats/rad²; both NaN if β ≤ −1 or NaN, which only a Σ that is not a
+        covariance gives (others such may give finite values: the reward rejects them by their
+        :func:`cholesky` factor).
     """
     (a, b), (b_, d) = cov
     hx, hy = jacobian
@@ -109,7 +119,7 @@ def bearing_update_kl(cov: Matrix2, jacobian: Sequence[float], var: float) -> tu
         return math.nan, math.nan
     grow = 1.0 + beta
     ratio = beta / grow
-    return 0.5 * (math.log(grow) - ratio), 0.5 / var * ratio / grow
+    return 0.5 * (math.log1p(beta) - ratio), 0.5 / var * ratio / grow  # log1p: exact for a faint bearing
 
 
 def stereo_update_kl(cov: Matrix2, noise_cov: Matrix2, count: float) -> tuple[float, Matrix2]:
@@ -127,7 +137,9 @@ def stereo_update_kl(cov: Matrix2, noise_cov: Matrix2, count: float) -> tuple[fl
         noise_cov: W, likewise, m².
         count: the number of looks n.
     Returns:
-        ``c``, nats, and ``E`` as nested floats, nats/m²; all NaN if ``det D ≤ 0`` (Σ is not a covariance).
+        ``c``, nats, and ``E`` as nested floats, nats/m²; all NaN if ``det D ≤ 0`` or NaN, which only a
+        Σ that is not a covariance gives (others such may give finite values, as for
+        :func:`bearing_update_kl`).
     """
     (a, b), (b_, d) = cov
     (w00, w01), (w10, w11) = noise_cov

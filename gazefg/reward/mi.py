@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import EstimatorError
-from ..models import wrap_angle
+from ..models import BEARING_FLOOR_M2, wrap_angle
 from ..rig import Rig
 from .gaussian import bearing_update_kl, cholesky, stereo_update_kl
 
@@ -214,14 +214,14 @@ def hypothetical_observations(
     else:
         column = const.column_by_code[rig.visible_per_mode(draws) @ const.powers]  # (L, K, M)
 
-    # Bearings: H = [−dy, dx]/‖d‖² at the mean (models.bearing_jacobian, ‖d‖² floored alike) and the
-    # predicted bearing, per landmark and camera position on floats (a handful: see .gaussian).
+    # Bearings: H = [−dy, dx]/‖d‖² at the mean and the predicted bearing (models.bearing_jacobian and
+    # models.bearing), per landmark and camera position on floats: a handful, see .gaussian.
     jacobian_rows, predicted_rows = [], []
     origins = const.origins.tolist()
     for mx, my in means.tolist():
         for ox, oy in origins:
             dx, dy = mx - ox, my - oy
-            r2 = max(dx * dx + dy * dy, 1e-12)  # NaN stays NaN
+            r2 = max(dx * dx + dy * dy, BEARING_FLOOR_M2)  # NaN stays NaN
             jacobian_rows.append((-dy / r2, dx / r2))
             predicted_rows.append(math.atan2(dy, dx))
     jacobian = np.array(jacobian_rows).reshape(L, U, 2)
@@ -260,9 +260,10 @@ def hypothetical_observations(
 
 def _kl_tables(covs: np.ndarray, hyp: HypotheticalObservations, rig: Rig) -> np.ndarray:
     """c, q, E₀₀, E₀₁ + E₁₀, E₁₁ of every (landmark l, observation set v) at index l·V + v, shape
-    (5, L·V); column 0 (nothing seen) is zero. Per landmark on floats (see :mod:`.gaussian`)."""
+    (5, L·V), V = 1 + U + S the observation sets (:class:`HypotheticalObservations`); set 0 (nothing
+    seen) is zero. Per landmark on floats (see :mod:`.gaussian`)."""
     U = hyp.bearing_jacobian.shape[1]
-    noise_cov, var = rig.stereo_cov.tolist(), rig.bearing_var
+    noise_cov, var = rig.stereo_cov.tolist(), hyp.bearing_var
     counts = hyp.pairs[1 + U :].tolist()
     c: list[float] = []
     q: list[float] = []
