@@ -64,7 +64,8 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
         quiet: no per-step line on stderr (faults are always printed).
     Returns:
         the end status (also the log's last record) and the exit code: 0, 130 when interrupted (Ctrl-C),
-        143 when terminated (:class:`Terminated`).
+        143 when terminated (:class:`Terminated`), 2 when the mission ended but stopping the devices
+        failed (the base may not have had its zero command: the status says which device).
     Raises:
         ConfigError: ``steps`` below 1, before anything is opened or logged.
         GazefgError: a bad config part or a device fault, after the robot was stopped and the log finished.
@@ -108,12 +109,12 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
             status, code = "terminated (SIGTERM)", 143
         except KeyboardInterrupt:
             status, code = "interrupted (Ctrl-C)", 130
-        except GazefgError as exc:
-            status = f"fault: {exc}"
+        except GazefgError as exc:  # raised on: the CLI exits 2 for it, as the code says
+            status, code = f"fault: {exc}", 2
             log.fault("run", str(exc), fatal=True)
             raise
         except Exception as exc:  # a driver crashed: still stop the robot and finish the log
-            status = f"crash: {type(exc).__name__}: {exc}"
+            status, code = f"crash: {type(exc).__name__}: {exc}", 1
             log.fault("run", status, fatal=True)
             raise
         finally:
@@ -128,6 +129,8 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
                 except GazefgError as exc:  # reported, but never in place of the error that ended the run
                     log.fault("close", str(exc))
                     print(f"gazefg: {exc}", file=sys.stderr)
+                    if code == 0:  # the mission ended well, but the robot may not have stopped: not a success
+                        status, code = f"{status}; shutdown fault: {exc}", 2
                 finally:
                     log.close(status)
                     print(f"gazefg: {status}; log: {log_path}", file=sys.stderr)

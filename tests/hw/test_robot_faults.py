@@ -155,6 +155,20 @@ def test_rosbridge_gone_for_good_is_a_fault_naming_host_and_port(tmp_path, servo
     assert any(f["device"] == "close" and UNDELIVERED in f["message"] for f in log.faults)
 
 
+def test_a_run_that_ends_but_cannot_shut_a_device_down_is_not_a_success(tmp_path, servo_bus, rosbridge, capsys):
+    """The step limit is reached, but pan servo 2 does not answer the torque-off at the end: the base
+    is still stopped first, and the run exits 2 with a status that says why — not 0."""
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    servo_bus.fail_at_torque_off(2)
+    code, log = _run(config, tmp_path, "--steps", "3")
+    assert code == 2
+    assert log.finalized and log.status.startswith("step limit (3) reached; shutdown fault: ")
+    assert "pan servos [2]" in log.status and "torque-off got no answer" in log.status
+    assert _base_stopped(rosbridge)
+    assert any(f["device"] == "close" and "torque-off got no answer" in f["message"] for f in log.faults)
+    assert "torque-off got no answer" in capsys.readouterr().err
+
+
 def test_gaze_outside_the_servo_range_is_clamped_and_reported_once(tmp_path, servo_bus, rosbridge):
     config = write_config(tmp_path, servo_bus, rosbridge, servos_extra="gaze_max_deg = 30.0",
                           extra='initial_mode = "d"\n[policy]\nname = "fixed"\nmode = "d"')

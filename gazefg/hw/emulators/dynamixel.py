@@ -84,6 +84,7 @@ class _Servo:
     table: bytearray
     position: float  # actual shaft position, servo units (float: it moves continuously)
     silent: bool = False
+    dies_at_torque_off: bool = False
     updated: float = field(default_factory=time.monotonic)
 
 
@@ -166,6 +167,12 @@ class DynamixelEmulator:
         """Make servo ``dxl_id`` stop answering (or answer again)."""
         with self._lock:
             self._servos[dxl_id].silent = silent
+
+    def fail_at_torque_off(self, dxl_id: int) -> None:
+        """Make servo ``dxl_id`` stop answering when its torque is next switched off after being on —
+        the torque-off a driver sends at the end of a run goes unanswered (a brown-out)."""
+        with self._lock:
+            self._servos[dxl_id].dies_at_torque_off = True
 
     def unplug(self) -> None:
         """Pull the USB adapter out: the emulator stops and the pty's master side closes, so the host's
@@ -256,6 +263,10 @@ class DynamixelEmulator:
                 return [_status(dxl_id, self._error(servo), bytes(servo.table[address:address + size]))]
             if inst == _INST_WRITE:
                 address = struct.unpack_from("<H", params)[0]
+                if (servo.dies_at_torque_off and address == ADDR.torque_enable and params[2:3] == b"\x00"
+                        and servo.table[ADDR.torque_enable]):
+                    servo.silent = True
+                    return []
                 error = self._write(servo, address, params[2:])
                 return [_status(dxl_id, error | self._error(servo))]
             if inst == _INST_REBOOT:
