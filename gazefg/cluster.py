@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Iterator
 
 from .errors import StudyError
+from .study import Unseen
 
 __all__ = ["DaskExecutor"]
 
@@ -40,7 +41,7 @@ class DaskExecutor:
                              "pip install 'gazefg[cluster]'") from None
         self.scheduler = scheduler
         self.timeout_s = float(timeout_s)
-        self._unseen: set = set()
+        self._unseen = Unseen()
         # Connect now, before the study writes anything into --out: an unreachable scheduler must not
         # leave an empty study behind (the runner makes its executor before preparing --out).
         try:
@@ -53,17 +54,11 @@ class DaskExecutor:
 
         # pure=False: every run is its own task even if two were ever to look alike.
         futures = self._client.map(fn, list(items), pure=False)
-        self._unseen = set(futures)
-        for future in as_completed(futures):
-            self._unseen.discard(future)
-            yield future.result()
+        yield from self._unseen.hand_out(futures, as_completed(futures))
 
     def finished(self) -> Iterator:
         """Results of runs that completed but were not handed out yet (after an interruption)."""
-        for future in list(self._unseen):
-            if future.status == "finished":
-                self._unseen.discard(future)
-                yield future.result()
+        yield from self._unseen.finished(lambda f: f.status == "finished")
 
     def shutdown(self) -> None:
         if self._client is not None:

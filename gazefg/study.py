@@ -14,7 +14,7 @@ import json
 import os
 import shutil
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -30,7 +30,7 @@ from .rig import Rig
 from .scenario import Scenario
 from .world import Truth, World
 
-__all__ = ["RunSpec", "RunResult", "Episode", "run_seed", "plan_runs", "episode", "run_one", "run_study", "EXECUTORS",
+__all__ = ["RunSpec", "RunResult", "Episode", "run_seed", "plan_runs", "episode", "run_one", "run_study", "EXECUTORS", "Unseen",
            "InlineExecutor", "ProcessExecutor", "assemble", "finished_keys", "read_meta"]
 
 RUNS_DIR = "runs"
@@ -130,9 +130,9 @@ def episode(config: StudyConfig, spec: RunSpec,
     return Episode(scenario, rig, records, final)
 
 
-def run_one(config: StudyConfig, spec: RunSpec, on_step: Callable[[StepRecord], None] | None = None) -> RunResult:
+def run_one(config: StudyConfig, spec: RunSpec) -> RunResult:
     """Run one episode of ``spec`` and turn its records into table rows."""
-    played = episode(config, spec, None if on_step is None else (lambda record, world: on_step(record)))
+    played = episode(config, spec)
     steps = [step_row(config.study.name, spec, r, played.rig.mode_names) for r in played.records]
     visited = None if played.truth is None else played.truth.visited
     return RunResult(spec, summary_row(spec, played.records, played.scenario, visited), steps)
@@ -211,6 +211,34 @@ class InlineExecutor:
         pass
 
 
+class Unseen:
+    """An executor's submitted runs whose results it has not handed out yet: what ``finished`` owes
+    the runner after an interruption (a run may complete while the interrupt arrives)."""
+
+    def __init__(self) -> None:
+        self._futures: set = set()
+
+    def __len__(self) -> int:
+        return len(self._futures)
+
+    def __iter__(self) -> Iterator:
+        return iter(list(self._futures))
+
+    def hand_out(self, futures: Iterable, completed: Iterable) -> Iterator:
+        """Yield the results of ``futures`` in the order ``completed`` gives them as they finish."""
+        self._futures = set(futures)
+        for future in completed:
+            self._futures.discard(future)
+            yield future.result()
+
+    def finished(self, succeeded: Callable[[Any], bool]) -> Iterator:
+        """Yield the results not handed out of the futures for which ``succeeded(future)`` holds."""
+        for future in self:
+            if succeeded(future):
+                self._futures.discard(future)
+                yield future.result()
+
+
 class ProcessExecutor:
     """A local process pool (default: one worker per core); yields results as runs finish."""
 
@@ -219,24 +247,16 @@ class ProcessExecutor:
             raise StudyError(f"--jobs must be >= 1, got {jobs}")
         self.jobs = jobs or os.cpu_count() or 1
         self._pool: ProcessPoolExecutor | None = None
-        self._unseen: set = set()
+        self._unseen = Unseen()
 
     def imap(self, fn: Callable, items: Iterable) -> Iterator:
         self._pool = ProcessPoolExecutor(max_workers=self.jobs)
-        pending = {self._pool.submit(fn, item) for item in items}
-        self._unseen = set(pending)
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                self._unseen.discard(future)
-                yield future.result()
+        futures = [self._pool.submit(fn, item) for item in items]
+        yield from self._unseen.hand_out(futures, as_completed(futures))
 
     def finished(self) -> Iterator:
         """Results of runs that completed but were not handed out yet (after an interruption)."""
-        for future in list(self._unseen):
-            if future.done() and not future.cancelled() and future.exception() is None:
-                self._unseen.discard(future)
-                yield future.result()
+        yield from self._unseen.finished(lambda f: f.done() and not f.cancelled() and f.exception() is None)
 
     def shutdown(self) -> None:
         if self._pool is not None:

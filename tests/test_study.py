@@ -108,11 +108,11 @@ def test_an_interrupted_study_keeps_its_finished_runs(paper_config, tmp_path, mo
     calls = {"n": 0}
     real = study.run_one
 
-    def interrupt_third(config, spec, on_step=None):
+    def interrupt_third(config, spec):
         calls["n"] += 1
         if calls["n"] == 3:
             raise KeyboardInterrupt
-        return real(config, spec, on_step)
+        return real(config, spec)
 
     monkeypatch.setattr(study, "run_one", interrupt_third)
     with pytest.raises(KeyboardInterrupt):
@@ -214,7 +214,7 @@ def test_overwrite_replaces_only_a_study_and_foreign_folders_are_refused(paper_c
 def test_plot_reads_a_study_stopped_before_its_first_run(paper_config, tmp_path, monkeypatch):
     import gazefg.study as study
 
-    def stop(config, spec, on_step=None):
+    def stop(config, spec):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(study, "run_one", stop)
