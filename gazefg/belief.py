@@ -73,6 +73,9 @@ class BeliefBase:
 def as_prior(means: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Check and copy a landmark prior: means (N, 2), m; symmetric positive-definite covs (N, 2, 2), m².
 
+    A covariance symmetric to ``numpy.allclose`` is kept as its symmetric part: what-if rewards treat
+    a covariance asymmetric beyond rounding as not one.
+
     Raises:
         EstimatorError: naming the first landmark whose prior is unusable.
     """
@@ -89,7 +92,7 @@ def as_prior(means: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray, np.ndarra
             raise EstimatorError(
                 f"prior covariance of landmark {j + 1} must be symmetric positive definite, got {c.tolist()}"
             )
-    return means, covs
+    return means, 0.5 * (covs + covs.swapaxes(-1, -2))
 
 
 def check_control_cov(control_cov: np.ndarray) -> np.ndarray:

@@ -29,18 +29,22 @@ def test_two_by_two_closed_forms_match_numpy():
 
 def test_cholesky_of_a_degenerate_or_invalid_covariance():
     """A singular covariance gets the (exact) factor of its degenerate Gaussian, also when rounding
-    puts it a hair below singular; one that is not a covariance gets NaN — which the reward reports —
-    rather than a ValueError from math.sqrt."""
+    puts it a hair below singular in any orientation; one that is not a covariance (not symmetric
+    included) gets NaN — which the reward reports — rather than a ValueError from math.sqrt."""
     rng = np.random.default_rng(8)
-    singular = [np.outer(v, v) for v in rng.normal(size=(2000, 2))] + [np.diag([0.0, 0.3]), np.diag([0.3, 0.0]),
-                                                                          np.zeros((2, 2))]
+    turns = [np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]]) for t in rng.uniform(-np.pi, np.pi, 2000)]
+    singular = ([np.outer(v, v) for v in rng.normal(size=(2000, 2))]
+                + [R @ np.diag([s, 0.0]) @ R.T for R, s in zip(turns, rng.uniform(1e-3, 10.0, 2000))]  # as a prediction turns it
+                + [np.diag([0.0, 0.3]), np.diag([0.3, 0.0]), np.zeros((2, 2))])
     for cov in singular:
         factor = np.array(gaussian.cholesky(cov.tolist()))
         assert np.isfinite(factor).all() and factor[0, 1] == 0.0
-        np.testing.assert_allclose(factor @ factor.T, cov, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(factor @ factor.T, cov, rtol=1e-12, atol=1e-14 * np.trace(cov))
     for bad in ([[1.0, 2.0], [2.0, 1.0]], [[0.0, 0.5], [0.5, 1.0]], [[-1.0, 0.0], [0.0, 1.0]], [[1.0, 0.0], [0.0, -1e-3]],
-                [[np.nan, 0.0], [0.0, 1.0]], [[1.0, 0.0], [0.0, np.nan]]):
+                [[np.nan, 0.0], [0.0, 1.0]], [[1.0, 0.0], [0.0, np.nan]], [[1.0, 5.0], [0.0, 1.0]],
+                [[1.0, 0.2 + 1e-6], [0.2, 1.0]]):  # the last two not symmetric
         assert np.isnan(gaussian.cholesky(bad)).any(), bad
+    assert np.isinf(gaussian.cholesky([[np.inf, 0.0], [0.0, 1.0]])).any()
 
 
 def _general_update_kl(prior: np.ndarray, info: np.ndarray, info_vector: np.ndarray) -> np.ndarray:

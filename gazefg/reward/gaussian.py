@@ -25,6 +25,7 @@ __all__ = ["Matrix2", "inv", "logdet", "cholesky", "kl_shift_terms", "kl_of_shif
 Matrix2 = Sequence[Sequence[float]]
 
 _EPS = sys.float_info.epsilon
+_SYMMETRY_TOL = 1e-9  # |Σ₁₀ − Σ₀₁| / tr Σ a covariance may have: rounding leaves ~1e-16 per update
 
 
 def inv(A: np.ndarray) -> np.ndarray:
@@ -55,15 +56,19 @@ def logdet(A: np.ndarray) -> np.ndarray:
 def cholesky(cov: Matrix2) -> Matrix2:
     """Lower Cholesky factor L (``LLᵀ = Σ``) of a 2 × 2 covariance as nested floats, m.
 
-    A singular Σ (positive semi-definite) gets the factor of its degenerate Gaussian; a Σ that is
-    not positive semi-definite, or not finite, gives NaN entries.
+    A singular Σ (positive semi-definite; in rounding, ``det Σ ≥ −4ε·(tr Σ)²``, whatever its
+    orientation) gets the factor of its degenerate Gaussian. A Σ that is not symmetric (beyond
+    ``1e-9·tr Σ``), not positive semi-definite or NaN gives NaN entries; an infinite variance
+    gives infinite ones.
     """
-    (a, _), (b, d) = cov
+    (a, upper), (b, d) = cov
+    if not abs(b - upper) <= _SYMMETRY_TOL * (abs(a) + abs(d)):  # also False for NaN
+        return (math.nan, 0.0), (math.nan, math.nan)
     if a > 0.0:
         l11 = math.sqrt(a)
         l21 = b / l11
         rest = d - l21 * l21
-        if -4.0 * _EPS * d <= rest < 0.0:  # an exactly singular Σ, a rounding below zero
+        if rest < 0.0 and a * d - b * b >= -4.0 * _EPS * (a + d) ** 2:  # singular, a rounding below zero
             rest = 0.0
         return (l11, 0.0), (l21, math.sqrt(rest) if rest >= 0.0 else math.nan)
     if a == 0.0 and b == 0.0 and d >= 0.0:  # no spread along x

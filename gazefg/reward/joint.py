@@ -60,8 +60,9 @@ def joint_kl_samples(
         rig: cameras, modes and sensor noise.
         samples: K, the number of joint draws per mode.
         rng: the source of the draws (positions first, then observation noise), consumed in the
-            same order as :func:`~gazefg.reward.mi.landmark_kl_samples`: with N = 1 both give the
-            same numbers.
+            same order as :func:`~gazefg.reward.mi.landmark_kl_samples`: with N = 1 and a
+            positive-definite ``cov`` both give the same numbers (a singular one, which that function
+            scores as a degenerate Gaussian, is an error here).
     Returns:
         shape (T, K, M), nats: entry (t, k, m) is the KL of target t after draw k of mode m; the
         gain of each mode is the mean over axis 1. A draw in which no landmark is seen gives 0.
