@@ -69,13 +69,27 @@ def test_what_if_moments_equal_filterpys_prediction(control, dt, control_cov):
     applied with the models' vectorised transition and Jacobians."""
     b = make_estimator("ekf", MEANS, COVS, control_cov=control_cov)
     b.update([Observation(0, "stereo", np.array([2.1, 0.1]), np.eye(2) * 0.01, (0, 1))])
+    before = b.landmarks()
     what_if = b.copy()
     what_if.predict(Control(*control), dt)
     m, c = what_if.moments([1, 0])
     settled = what_if.landmarks()  # applies filterpy's predict
     np.testing.assert_allclose(m, settled[0][[1, 0]], rtol=1e-15, atol=1e-15)
     np.testing.assert_allclose(c, settled[1][[1, 0]], rtol=1e-15, atol=1e-15)
-    np.testing.assert_allclose(b.landmarks()[0][1], MEANS[1])  # the original did not move
+    for kept, was in zip(b.landmarks(), before):  # the original did not move
+        np.testing.assert_array_equal(kept, was)
+
+
+def test_a_nearly_symmetric_prior_is_kept_as_its_symmetric_part():
+    """Within numpy.allclose a prior counts as symmetric; the belief keeps its symmetric part, so the
+    reward (which treats a covariance asymmetric beyond rounding as not one) scores it."""
+    from gazefg import Rig
+
+    cov = np.array([[0.25, 0.05 + 1e-7], [0.05, 0.2]])
+    b = make_estimator("ekf", MEANS[:1], cov[None])
+    P = b.landmarks()[1][0]
+    assert P[0, 1] == P[1, 0] == pytest.approx(0.05 + 5e-8, rel=1e-12)
+    assert np.isfinite(b.information_gains([0], Rig.paper(), 10, np.random.default_rng(0))).all()
 
 
 def test_copies_share_nothing_observable():
