@@ -30,8 +30,8 @@ from .rig import Rig
 from .scenario import Scenario
 from .world import Truth, World
 
-__all__ = ["RunSpec", "RunResult", "Episode", "run_seed", "plan_runs", "episode", "run_one", "run_study", "EXECUTORS", "Unseen",
-           "InlineExecutor", "ProcessExecutor", "assemble", "finished_keys", "read_meta"]
+__all__ = ["RunSpec", "RunResult", "Episode", "run_seed", "plan_runs", "episode", "run_one", "run_study", "EXECUTORS",
+           "InlineExecutor", "ProcessExecutor", "Unseen", "assemble", "finished_keys", "read_meta"]
 
 RUNS_DIR = "runs"
 META_FILE = "study.json"

@@ -2,7 +2,8 @@
 
 Ctrl-C (exit code 130) or SIGTERM (143) stops the robot safely: zero velocity to the base, pans
 released, the log finished with the reason; a repeated signal cannot cut that short. A device fault
-does the same and prints one line naming the device. The run itself is :func:`gazefg.hw.run.run_robot`.
+does the same and prints one line naming the device (exit 2), and so does a shutdown that fails
+after the run ended (the zero command not delivered, a servo not answering its torque-off). The run itself is :func:`gazefg.hw.run.run_robot`.
 """
 
 from __future__ import annotations

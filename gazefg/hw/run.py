@@ -64,8 +64,9 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
         quiet: no per-step line on stderr (faults are always printed).
     Returns:
         the end status (also the log's last record) and the exit code: 0, 130 when interrupted (Ctrl-C),
-        143 when terminated (:class:`Terminated`), 2 when the mission ended but stopping the devices
-        failed (the base may not have had its zero command: the status says which device).
+        143 when terminated (:class:`Terminated`); 2 when the run ended but shutting the devices down
+        failed (the base may not have had its zero command; the status says which device), 130 or
+        143 still if it was interrupted.
     Raises:
         ConfigError: ``steps`` below 1, before anything is opened or logged.
         GazefgError: a bad config part or a device fault, after the robot was stopped and the log finished.
@@ -78,6 +79,7 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
     mission = build_mission(config)
     detector = make_detector(config)
     status, code = "completed", 0
+    failed = False  # the run ended in a fault or a crash, which is raised on after the shutdown
     with ExitStack() as stack:
         log = RunLog(log_path, [c.name for c in config.cameras], image_format=config.log["image_format"],
                      jpeg_quality=config.log["jpeg_quality"],
@@ -109,12 +111,12 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
             status, code = "terminated (SIGTERM)", 143
         except KeyboardInterrupt:
             status, code = "interrupted (Ctrl-C)", 130
-        except GazefgError as exc:  # raised on: the CLI exits 2 for it, as the code says
-            status, code = f"fault: {exc}", 2
+        except GazefgError as exc:
+            status, failed = f"fault: {exc}", True
             log.fault("run", str(exc), fatal=True)
             raise
         except Exception as exc:  # a driver crashed: still stop the robot and finish the log
-            status, code = f"crash: {type(exc).__name__}: {exc}", 1
+            status, failed = f"crash: {type(exc).__name__}: {exc}", True
             log.fault("run", status, fatal=True)
             raise
         finally:
@@ -129,8 +131,9 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
                 except GazefgError as exc:  # reported, but never in place of the error that ended the run
                     log.fault("close", str(exc))
                     print(f"gazefg: {exc}", file=sys.stderr)
-                    if code == 0:  # the mission ended well, but the robot may not have stopped: not a success
-                        status, code = f"{status}; shutdown fault: {exc}", 2
+                    if not failed:  # the run ended, but the robot may not have stopped: say so in the status
+                        status += f"; shutdown fault: {exc}"
+                        code = code or 2  # an interrupted run keeps its 130 / 143
                 finally:
                     log.close(status)
                     print(f"gazefg: {status}; log: {log_path}", file=sys.stderr)

@@ -150,6 +150,20 @@ def test_ctrl_c_stops_the_robot_and_finishes_the_log(tmp_path, servo_bus, rosbri
 
 
 @pytest.mark.slow
+def test_an_interrupted_run_whose_shutdown_fails_keeps_130_and_says_so(tmp_path, servo_bus, rosbridge):
+    servo_bus.fail_at_torque_off(3)
+    with _robot_stepping(tmp_path, servo_bus, rosbridge) as (process, log_path):
+        process.send_signal(signal.SIGINT)
+        _, err = process.communicate(timeout=20)
+    assert process.returncode == 130, err
+    log = read_log(log_path)
+    assert log.finalized and log.status.startswith("interrupted (Ctrl-C); shutdown fault: ")
+    assert "pan servos [3]" in log.status and "torque-off got no answer" in err
+    assert (rosbridge.commands[-1].v, rosbridge.commands[-1].omega) == (0.0, 0.0)  # the base still stopped first
+    assert [servo_bus.register(i, 64, 1) for i in (1, 2)] == [0, 0]
+
+
+@pytest.mark.slow
 def test_sigterm_stops_the_robot_and_a_second_one_cannot_cut_the_shutdown_short(tmp_path, servo_bus, rosbridge):
     with _robot_stepping(tmp_path, servo_bus, rosbridge) as (process, log_path):
         before = len(rosbridge.commands)
