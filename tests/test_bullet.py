@@ -377,6 +377,8 @@ def test_bad_parameters_are_config_errors(rig):
         (dict(physics_hz=5), "physics_hz"),
         (dict(distractors=1.5), "distractors"),
         (dict(odometry="gps"), "odometry"),
+        (dict(texture_px=4), "texture_px"),
+        (dict(texture_px=10**6), r"texture_px: must be <= 4096 px"),  # not a MemoryError from OpenCV
     ]
     for params, key in cases:
         with pytest.raises(ConfigError, match=key):

@@ -45,7 +45,7 @@ import cv2
 import numpy as np
 
 from ..belief import check_control_cov
-from ..errors import ConfigError
+from ..errors import ConfigError, GazefgError
 from ..models import PAPER_CONTROL_COV, executed_control, to_robot_frame, wrap_angle
 from ..perception import Intrinsics, MarkerDetector, PanCamera, Perception, PerceptionResult, marker_pattern
 from ..rig import Rig
@@ -85,6 +85,7 @@ _FLOOR_RGBA = (0.55, 0.55, 0.5, 1.0)
 # A marker plate's dark frame around the quiet zone, in modules, and its grey level.
 _FRAME_MODULES = 1
 _FRAME_GREY = 51
+_MAX_TEXTURE_PX = 4096  # a plate texture of 4096² px is ~50 MB as pybullet holds it
 #: The "plain" floor's colour: what TinyRenderer draws the "mesh" floor as under _LIGHT.
 _FLOOR_RGB = np.array([147, 147, 134], dtype=np.uint8)
 
@@ -238,6 +239,8 @@ class BulletWorld:
                                 ("encoder_ticks", encoder_ticks, 1), ("distractors", distractors, 0)):
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 raise ConfigError(f"must be an integer >= {low}, got {value!r}", key=key)
+        if texture_px > _MAX_TEXTURE_PX:  # each plate's texture is held in memory, by OpenCV and pybullet
+            raise ConfigError(f"must be <= {_MAX_TEXTURE_PX} px, got {texture_px}", key="texture_px")
         self.scenario = scenario
         self.rig = rig
         self.control_cov = check_control_cov(control_cov)
@@ -364,7 +367,8 @@ class BulletWorld:
         px = max(1, round(self.texture_px / n))
         framed = np.pad(pattern.image(px), _FRAME_MODULES * px, constant_values=_FRAME_GREY)
         texture = Path(self._files.name) / f"marker_{marker_id}.png"
-        cv2.imwrite(str(texture), cv2.cvtColor(framed, cv2.COLOR_GRAY2BGR))
+        if not cv2.imwrite(str(texture), cv2.cvtColor(framed, cv2.COLOR_GRAY2BGR)):
+            raise GazefgError(f"could not write the texture of marker {marker_id} to {texture} (disk full?)")
         h = self._plate_half_m(pattern)
         z = self.marker_height_m
         quat = pybullet.getQuaternionFromEuler([0.0, 0.0, yaw])
