@@ -4,11 +4,14 @@ Place one marker (of the config's ``[perception] marker`` kind) upright at the r
 (X, Y) — e.g. 2 m straight ahead — in view of all cameras. Each pan turns until the decoded marker is
 on its camera's optical axis (bearing from the calibrated intrinsics); the offsets are printed and,
 with ``--write``, stored as ``pan_offset_deg`` in the config. Needs the cameras' intrinsics.
+
+Ctrl-C (exit 130) or SIGTERM (143) stops it with the pans released and nothing written.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 import numpy as np
 
@@ -26,9 +29,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..hw.calibration import calibrate_pan_offsets, set_camera_key
     from ..hw.config import load_robot_config
+    from ..hw.run import Terminated, sigterm_raises_terminated
 
     config = load_robot_config(args.config)
-    offsets = calibrate_pan_offsets(config, args.marker, args.marker_id)
+    try:
+        with sigterm_raises_terminated():  # the devices close (pans released) as it unwinds
+            offsets = calibrate_pan_offsets(config, args.marker, args.marker_id)
+    except Terminated:
+        print("gazefg: calibrate-pan terminated (SIGTERM); pans released, nothing written", file=sys.stderr)
+        return 143
     for k, (camera, offset) in enumerate(zip(config.cameras, np.rad2deg(offsets))):
         print(f"{camera.name} (servo {camera.servo_id}): pan_offset_deg = {offset:.3f}")
         if args.write:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import signal
 from pathlib import Path
 
 HELP = "run the mission on the robot (devices from a robot config); Ctrl-C stops it safely"
@@ -25,21 +24,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no per-step line on stderr")
 
 
-def _terminate(signum, frame) -> None:
-    """SIGTERM stops the run like Ctrl-C, once: later SIGTERMs are ignored until the process ends."""
-    from ..hw.run import Terminated
-
-    if signal.getsignal(signal.SIGTERM) is signal.SIG_IGN:  # a second one, already on its way
-        return
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    raise Terminated
-
-
 def run(args: argparse.Namespace) -> int:
     from ..errors import ConfigError
     from ..hw.config import EXAMPLE, load_robot_config
     from ..hw.mcaplog import read_log, summarize
-    from ..hw.run import run_robot
+    from ..hw.run import run_robot, sigterm_raises_terminated
     from ..hw.setup import build_mission, make_detector
 
     if args.example:
@@ -57,12 +46,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     stamp = _dt.datetime.now().strftime("%Y-%m-%dT%H-%M-%S")
     log_path = Path(args.log) if args.log else Path(config.log["dir"]) / f"{stamp}.mcap"
-    previous = signal.signal(signal.SIGTERM, _terminate)
-    try:
+    with sigterm_raises_terminated():  # SIGTERM stops the run like Ctrl-C
         _, code = run_robot(config, log_path, steps=args.steps, quiet=args.quiet)
-    finally:
-        if signal.getsignal(signal.SIGTERM) is _terminate:  # not fired: put back what was there
-            signal.signal(signal.SIGTERM, previous)
     if code == 0:
         print(summarize(read_log(log_path), str(log_path)))
     return code

@@ -72,7 +72,10 @@ def calibrate_pans(pans: PanServos, cameras: Cameras, locate: Locator, mounts_m:
         for k, frame in enumerate(frames):
             if done[k]:
                 continue
-            error = None if frame is None else locate(k, frame.image)
+            if frame is None:
+                raise DeviceError(f"camera {cameras.names[k]}: no frame within {timeout_s:g} s at "
+                                  f"pan {np.rad2deg(reading.positions_rad[k]):.1f}°; check its cable and trigger")
+            error = locate(k, frame.image)
             if error is None:
                 raise DeviceError(f"camera {cameras.names[k]}: no marker seen at "
                                   f"pan {np.rad2deg(reading.positions_rad[k]):.1f}°; place it at {list(marker_m)} m")

@@ -22,7 +22,7 @@ from .devices import Cameras
 from .mcaplog import RunLog
 from .setup import build_mission, check_camera_source, make_detector, make_world, open_devices
 
-__all__ = ["run_robot", "Terminated"]
+__all__ = ["run_robot", "Terminated", "sigterm_raises_terminated"]
 
 
 class _MissionComplete(Exception):
@@ -31,6 +31,26 @@ class _MissionComplete(Exception):
 
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread by the handler ``gazefg robot`` installs: stops like Ctrl-C."""
+
+
+@contextmanager
+def sigterm_raises_terminated() -> Iterator[None]:
+    """Inside, SIGTERM raises :class:`Terminated` in the main thread, once: later ones are ignored
+    until the process ends, so the shutdown that follows cannot be cut short. The handler that was
+    there before is put back if it never fired. For the commands that drive devices."""
+
+    def handler(signum, frame) -> None:
+        if signal.getsignal(signal.SIGTERM) is signal.SIG_IGN:  # a second one, already on its way
+            return
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        if signal.getsignal(signal.SIGTERM) is handler:
+            signal.signal(signal.SIGTERM, previous)
 
 
 @contextmanager

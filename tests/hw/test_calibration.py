@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from gazefg.errors import ConfigError
+from gazefg.errors import ConfigError, DeviceError
 from gazefg.hw.calibration import calibrate_intrinsics, calibrate_pans, set_camera_key
 from gazefg.hw.devices import Frame
 
@@ -25,8 +25,9 @@ class _BarCameras:
 
     names = ("left", "middle", "right")
 
-    def __init__(self, bus, true_offsets, mounts, marker):
+    def __init__(self, bus, true_offsets, mounts, marker, missing=None):
         self.bus, self.true_offsets, self.mounts, self.marker = bus, np.asarray(true_offsets), mounts, marker
+        self.missing = missing  # a camera whose frame never arrives
 
     def grab(self, timeout_s):
         gaze = self.bus.angles_rad((1, 2, 3)) - self.true_offsets
@@ -37,7 +38,7 @@ class _BarCameras:
             image = np.zeros((H, W), np.uint8)
             column = np.arange(W)
             image[:, :] = (255 * np.clip(1.5 - np.abs(column - u), 0, 1)).astype(np.uint8)  # sub-pixel bar
-            frames.append(Frame(k, image, 0, 0.0))
+            frames.append(None if k == self.missing else Frame(k, image, 0, 0.0))
         return frames
 
     def close(self):
@@ -65,6 +66,13 @@ def test_pan_offsets_are_found_by_centring_the_marker(servo_bus):
         with pytest.raises(ConfigError, match=r"tolerance 0\.100° is below 2 servo units \(0\.176°\)"):
             calibrate_pans(pans, _BarCameras(servo_bus, true_offsets, mounts, marker), _bar_direction, mounts,
                            marker, tolerance_rad=np.deg2rad(0.1))
+        # a camera without a frame is said to be one, not a camera that sees no marker
+        with pytest.raises(DeviceError, match=r"camera middle: no frame within 2 s at pan .*; check its cable"):
+            calibrate_pans(pans, _BarCameras(servo_bus, true_offsets, mounts, marker, missing=1), _bar_direction,
+                           mounts, marker, timeout_s=2.0)
+        with pytest.raises(DeviceError, match=r"camera left: no marker seen at pan .*; place it at \[2\.0, 0\.0\] m"):
+            calibrate_pans(pans, _BarCameras(servo_bus, true_offsets, mounts, marker), lambda k, image: None, mounts,
+                           marker, timeout_s=2.0)
     finally:
         pans.close()
     # The shaft stops on whole servo units (0.088°), off the marker by up to 2 of them; the residual the
@@ -216,3 +224,36 @@ def test_calibrate_camera_names_the_files_that_do_not_read(tmp_path, servo_bus, 
     command[command.index("--images") + 1] = str(views / "right_*.png")
     assert main(command) == 2
     assert capsys.readouterr().err.strip() == f"gazefg: error: --images: no files match '{views / 'right_*.png'}'"
+
+
+@pytest.mark.slow
+def test_sigterm_stops_calibrate_pan_with_the_pans_released(tmp_path, rosbridge):
+    """``gazefg calibrate-pan`` in a subprocess, its servos so slow that it is still waiting for them
+    to settle: SIGTERM ends it with exit 143, every pan's torque off and nothing written."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from gazefg.hw.emulators.dynamixel import DynamixelEmulator
+
+    from .conftest import _camera_tables, write_config
+
+    with DynamixelEmulator(ids=(1, 2, 3), speed_rad_s=0.02) as slow_bus:
+        config = write_config(tmp_path, slow_bus, rosbridge, perception='marker = "qr"',
+                              camera_extra=_camera_tables(64, 48))
+        before = config.read_text()
+        process = subprocess.Popen([sys.executable, "-m", "gazefg.cli", "calibrate-pan", str(config), "--marker", "2",
+                                    "0.5", "--write"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 30.0
+            while slow_bus.register(1, 64, 1) == 0 and time.monotonic() < deadline and process.poll() is None:
+                time.sleep(0.005)  # until the pans are opened (torque on)
+            process.send_signal(signal.SIGTERM)
+            _, err = process.communicate(timeout=20)
+        finally:
+            process.kill()
+        assert process.returncode == 143, err
+        assert "calibrate-pan terminated (SIGTERM); pans released" in err
+        assert [slow_bus.register(i, 64, 1) for i in (1, 2, 3)] == [0, 0, 0]
+        assert config.read_text() == before
