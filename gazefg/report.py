@@ -125,7 +125,8 @@ def _headers(n_landmarks: int) -> list[str]:
 
 def print_tables(title: str, headers: list[str], cells: list[list[str]], left: tuple[str, ...] = ("policy", "estimator"),
                  width: int = 140) -> None:
-    """Print rows of ``cells`` (first cell: the scenario) as one rich table per scenario."""
+    """Print rows of ``cells`` (first cell: the scenario) as one rich table per scenario, with as many
+    of ``headers`` as that scenario's rows have cells (scenarios may track fewer landmarks)."""
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
@@ -133,7 +134,7 @@ def print_tables(title: str, headers: list[str], cells: list[list[str]], left: t
     console = Console(width=None if Console().is_terminal else width)
     for scenario in dict.fromkeys(c[0] for c in cells):
         table = Table(title=f"{title} — {scenario}")
-        for h in headers[1:]:
+        for h in headers[1 : max(len(c) for c in cells if c[0] == scenario)]:
             table.add_column(escape(h), justify="left" if h in left else "right")
         for c in cells:
             if c[0] == scenario:
@@ -142,11 +143,12 @@ def print_tables(title: str, headers: list[str], cells: list[list[str]], left: t
 
 
 def write_table(folder: Path, stem: str, rows: list[dict[str, Any]], headers: list[str], cells: list[list[str]]) -> list[Path]:
-    """``folder/stem.csv`` (the numbers of ``rows``) and ``folder/stem.md`` (the printed cells)."""
+    """``folder/stem.csv`` (the numbers of ``rows``) and ``folder/stem.md`` (the printed cells; a row
+    with fewer cells than ``headers``, of a scenario with fewer landmarks, is padded with empty ones)."""
     folder.mkdir(exist_ok=True)
     write_atomic(folder / f"{stem}.csv", csv_text(rows) if rows else "")
     lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
-    lines += ["| " + " | ".join(c) + " |" for c in cells]
+    lines += ["| " + " | ".join([*c, *[""] * (len(headers) - len(c))]) + " |" for c in cells]
     write_atomic(folder / f"{stem}.md", "\n".join(lines) + "\n")
     return [folder / f"{stem}.csv", folder / f"{stem}.md"]
 

@@ -361,3 +361,29 @@ def test_figures_of_scenarios_whose_names_hold_a_dot_do_not_overwrite_each_other
         written += save_figure(fig, tmp_path / f"entropy_{name}", pdf=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in written) == [
         "entropy_off.v1.pdf", "entropy_off.v1.png", "entropy_off.v2.pdf", "entropy_off.v2.png"]
+
+
+def test_tables_of_scenarios_with_different_landmark_counts(paper_config, tmp_path, capsys):
+    """A two-landmark scenario beside the paper's four: its printed table has no L3/L4 columns, and
+    the Markdown table pads its rows to the header, so every row has as many cells."""
+    from dataclasses import replace
+
+    from gazefg.report import group_table, load_results, print_table, write_tables
+    from gazefg.scenario import scenario_from_dict
+
+    two = scenario_from_dict({"name": "two", "landmark": [
+        {"true": [1.0, 0.0], "prior_mean": [1.0, 0.1], "prior_var": 0.1},
+        {"true": [2.0, 0.5], "prior_mean": [2.0, 0.4], "prior_var": 0.1}]})
+    config = replace(paper_config, scenarios=(two, paper_config.scenarios[0]),
+                     study=replace(paper_config.study, steps=5, policies=["fixed"]))
+    run_study(config, tmp_path, runs=1, executor="inline", progress=False)
+    results = load_results(tmp_path)
+    rows = group_table(results)
+    print_table(results, rows)
+    printed = capsys.readouterr().out
+    two_table, paper_table = printed.split("paper — prior-off")
+    assert "L2 seen" in two_table and "L3 seen" not in two_table
+    assert "L4 seen" in paper_table
+    write_tables(results, rows)
+    md_rows = [line for line in (tmp_path / "tables/summary.md").read_text().splitlines() if line.startswith("| ")]
+    assert len(md_rows) == 3 and len({line.count("|") for line in md_rows}) == 1
