@@ -30,7 +30,7 @@ class _MissionComplete(Exception):
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread by the handler ``gazefg robot`` installs: stops like Ctrl-C."""
+    """SIGTERM, raised in the main thread inside :func:`sigterm_raises_terminated`: stops like Ctrl-C."""
 
 
 @contextmanager
