@@ -107,15 +107,18 @@ class DynamixelPans:
             raise DeviceError(f"pan servos on {self.port_name}: cannot open the port ({exc})") from None
         if not opened or not self._bus("setting the baud rate", self._port.setBaudRate, int(baudrate)):
             raise DeviceError(f"pan servos on {self.port_name}: cannot open at {baudrate} bit/s")
-        try:
-            self._setup()
-        except BaseException:
-            self._port.closePort()
-            raise
         self._sync_write = sdk.GroupSyncWrite(self._port, self._packets, ADDR.goal_position, 4)
         self._sync_read = sdk.GroupSyncRead(self._port, self._packets, _BLOCK_START, _BLOCK_LEN)
         for dxl_id in self.ids:
             self._sync_read.addParam(dxl_id)
+        try:  # the last thing the constructor does: once it returns, the caller owns closing
+            self._setup()
+        except BaseException:  # a fault or an interrupt halfway: servos already enabled must go limp too
+            try:
+                self._release()
+            except Exception:  # the port itself may be what failed; the first error is the one to raise
+                pass
+            raise
 
     # --- conversions -------------------------------------------------------------------------------
     def to_units(self, gaze_rad: np.ndarray) -> np.ndarray:
@@ -171,6 +174,12 @@ class DynamixelPans:
 
     def close(self) -> None:
         """Torque off (the mounts go limp, nothing is driven against a stuck camera) and release the port."""
+        failed = self._release()
+        if failed:
+            raise DeviceError(f"pan servos {failed} on {self.port_name}: torque-off got no answer")
+
+    def _release(self) -> list[int]:
+        """Torque off every servo, then close the port; the ids that did not answer."""
         # A transaction cut short (Ctrl-C inside the SDK) leaves the port marked busy, and the SDK would
         # then refuse every packet: the bus is idle again by the time we get here.
         self._port.is_using = False
@@ -183,8 +192,7 @@ class DynamixelPans:
                     failed.append(dxl_id)
         finally:
             self._bus("closing the port", self._port.closePort)
-        if failed:
-            raise DeviceError(f"pan servos {failed} on {self.port_name}: torque-off got no answer")
+        return failed
 
     # --- internals -----------------------------------------------------------------------------------
     def _setup(self) -> None:

@@ -142,6 +142,17 @@ def test_a_missing_servo_or_port_is_rejected_at_start(bus):
         DynamixelPans("/dev/nonexistent-gazefg", IDS)
 
 
+def test_a_setup_that_fails_halfway_leaves_no_servo_torqued(bus):
+    """Servo 3's offset puts its position limit beyond one turn, which the servo refuses — after
+    servos 1 and 2 were set up and enabled: the error names servo 3, and 1 and 2 are released again
+    (and the port: it opens afresh)."""
+    offsets = np.radians([0.0, 0.0, 150.0])  # + 90° of gaze range: 4778 units > 4095
+    with pytest.raises(DeviceError, match=rf"pan servo id 3 on {bus.port}: write of 4779 to address {ADDR.max_position_limit} refused"):
+        DynamixelPans(bus.port, IDS, offsets)
+    assert [bus.register(i, ADDR.torque_enable, 1) for i in IDS] == [0, 0, 0]
+    DynamixelPans(bus.port, IDS).close()
+
+
 def test_emulator_locks_eeprom_while_torque_is_on(bus):
     import dynamixel_sdk as sdk
 

@@ -289,6 +289,9 @@ class DynamixelEmulator:
             high = struct.unpack_from("<I", servo.table, ADDR.max_position_limit)[0]
             if not low <= goal <= high:
                 return _ERR_DATA_LIMIT  # rejected, as the real servo does
+        if address in (ADDR.min_position_limit, ADDR.max_position_limit) and len(data) == 4 \
+                and not 0 <= struct.unpack("<i", data)[0] < UNITS_PER_TURN:
+            return _ERR_DATA_LIMIT  # the limits' range is one turn, 0 … 4095 (the real servo's rule)
         if address == ADDR.torque_enable and data[:1] == b"\x01" and servo.table[ADDR.hardware_error]:
             return _ERR_ACCESS  # a servo in a hardware-error state refuses torque until rebooted
         servo.table[address:address + len(data)] = data
