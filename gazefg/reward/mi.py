@@ -221,8 +221,8 @@ def hypothetical_observations(
     for mx, my in means.tolist():
         for ox, oy in origins:
             dx, dy = mx - ox, my - oy
-            r2 = max(dx * dx + dy * dy, BEARING_FLOOR_M2)  # NaN stays NaN
-            jacobian_rows.append((-dy / r2, dx / r2))
+            d2 = max(dx * dx + dy * dy, BEARING_FLOOR_M2)  # NaN stays NaN
+            jacobian_rows.append((-dy / d2, dx / d2))
             predicted_rows.append(math.atan2(dy, dx))
     jacobian = np.array(jacobian_rows).reshape(L, U, 2)
     predicted = np.array(predicted_rows).reshape(L, U)

@@ -14,6 +14,8 @@ from gazefg.types import Control
 
 pytestmark = pytest.mark.timeout(60)
 
+NAMES = ["left", "middle", "right"]
+
 
 def _wait(predicate, timeout_s=5.0):
     deadline = time.monotonic() + timeout_s
@@ -161,25 +163,29 @@ def test_genicam_unknown_device_and_setting_are_named():
         GenicamCameras(viky_cti(), ["VikyTL_DEV_red"], ["left"], exposure_us=5000)
 
 
-def test_opencv_sequences_and_replay_of_a_log(tmp_path):
-    from gazefg.hw.cameras import OpenCVCameras, ReplayCameras
+def _record(tmp_path, counts, missed=None) -> list:
+    """Grab three steps from image-sequence cameras into a PNG MCAP log (``tmp_path / "r.mcap"``), as
+    the robot loop logs them; ``missed = (t, k)`` drops camera k's frame at step t (a timeout).
+    The frames grabbed, per step."""
+    from gazefg.hw.cameras import OpenCVCameras
     from gazefg.hw.mcaplog import RunLog
     from gazefg.loop import StepRecord
     from gazefg.policy import Decision
 
     from .conftest import image_sequences
 
-    patterns = image_sequences(tmp_path, counts=(3, 3, 2))
-    cameras = OpenCVCameras(patterns, ["left", "middle", "right"])
-    log = RunLog(tmp_path / "r.mcap", ["left", "middle", "right"], image_format="png")
+    cameras = OpenCVCameras(image_sequences(tmp_path, counts=counts), NAMES)
+    log = RunLog(tmp_path / "r.mcap", NAMES, image_format="png")
     grabbed = []
     try:
         for t in range(3):
             frames = cameras.grab(1.0)
+            if missed is not None and missed[0] == t:
+                frames[missed[1]] = None
             grabbed.append(frames)
             log.frames(frames)
             info = {}
-            for name, f in zip(["left", "middle", "right"], frames):
+            for name, f in zip(NAMES, frames):
                 info[f"frame_{name}_id"] = -1 if f is None else f.frame_id
                 info[f"frame_{name}_stamp_s"] = float("nan") if f is None else f.stamp_s
             log.step(StepRecord(t, "a", (), 0, np.zeros((1, 2)), np.eye(2)[None], 0.0, 0, False, (0.0, 0.0),
@@ -187,9 +193,16 @@ def test_opencv_sequences_and_replay_of_a_log(tmp_path):
     finally:
         cameras.close()
         log.close()
+    return grabbed
+
+
+def test_opencv_sequences_and_replay_of_a_log(tmp_path):
+    from gazefg.hw.cameras import ReplayCameras
+
+    grabbed = _record(tmp_path, counts=(3, 3, 2))
     assert grabbed[2][2] is None and grabbed[2][0] is not None  # the right sequence ran out
     assert int(grabbed[1][1].image.ravel()[0]) == 40 + 1
-    replay = ReplayCameras(tmp_path / "r.mcap", ["left", "middle", "right"])
+    replay = ReplayCameras(tmp_path / "r.mcap", NAMES)
     played = [replay.grab(0.1) for _ in range(4)]
     for t in range(3):
         for k in range(3):
@@ -203,34 +216,10 @@ def test_opencv_sequences_and_replay_of_a_log(tmp_path):
 def test_replay_keeps_each_frame_at_its_own_step_after_a_camera_missed_one(tmp_path):
     """The right camera gave nothing at step 1: replay must give None there and step 2's frame at step 2
     (not shift it forward, which would pair images of different steps for stereo)."""
-    from gazefg.hw.cameras import OpenCVCameras, ReplayCameras
-    from gazefg.hw.mcaplog import RunLog
-    from gazefg.loop import StepRecord
-    from gazefg.policy import Decision
+    from gazefg.hw.cameras import ReplayCameras
 
-    from .conftest import image_sequences
-
-    names = ["left", "middle", "right"]
-    cameras = OpenCVCameras(image_sequences(tmp_path, counts=(3, 3, 3)), names)
-    log = RunLog(tmp_path / "r.mcap", names, image_format="png")
-    grabbed = []
-    try:
-        for t in range(3):
-            frames = cameras.grab(1.0)
-            if t == 1:
-                frames[2] = None  # a timeout of the right camera
-            grabbed.append(frames)
-            log.frames(frames)
-            info = {}
-            for name, f in zip(names, frames):
-                info[f"frame_{name}_id"] = -1 if f is None else f.frame_id
-                info[f"frame_{name}_stamp_s"] = float("nan") if f is None else f.stamp_s
-            log.step(StepRecord(t, "a", (), 0, np.zeros((1, 2)), np.eye(2)[None], 0.0, 0, False, (0.0, 0.0),
-                                Decision("a"), np.zeros(3), None, None, None, 0.0, 0.0, info))
-    finally:
-        cameras.close()
-        log.close()
-    replay = ReplayCameras(tmp_path / "r.mcap", names)
+    grabbed = _record(tmp_path, counts=(3, 3, 3), missed=(1, 2))
+    replay = ReplayCameras(tmp_path / "r.mcap", NAMES)
     played = [replay.grab(0.1) for _ in range(3)]
     assert played[1][2] is None
     for t in range(3):
