@@ -355,11 +355,10 @@ def _prepare(out: Path, config: StudyConfig, plan: list[RunSpec], resume: bool, 
                 f"{out} already holds a study ({len(finished_keys(out))} finished runs); pass --resume to "
                 f"continue it or --overwrite to start again"
             )
-        differs = _first_difference(old.get("config"), json.loads(json.dumps(meta["config"])), "config")
-        if differs is None and old.get("plan") != meta["plan"]:
-            old_plan = old.get("plan") or []
-            differs = (f"the plan has {len(old_plan)} runs there, {len(plan)} now" if len(old_plan) != len(plan) else
-                       "the runs' seeds differ (another --seed)")
+        differs = _first_difference(old["config"], json.loads(json.dumps(meta["config"])), "config")
+        if differs is None and old["plan"] != meta["plan"]:
+            differs = (f"the plan has {len(old['plan'])} runs there, {len(plan)} now" if len(old["plan"]) != len(plan)
+                       else "the runs' seeds differ (another --seed)")
         if differs is not None:
             raise StudyError(f"{out} holds a study with another config, seed or run count ({differs}); "
                              f"--resume needs the same")

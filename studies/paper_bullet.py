@@ -21,7 +21,7 @@ import sys
 from gazefg.config import load_config
 from gazefg.errors import GazefgError
 from gazefg.report import load_results, print_tables
-from gazefg.sim.bullet_report import DETECTOR_HEADERS, detector_table, image_strip, write_detector_table
+from gazefg.sim.bullet_report import DETECTOR_HEADERS, detector_cells, detector_table, image_strip, write_detector_table
 from gazefg.study import RunSpec, episode
 
 
@@ -76,9 +76,8 @@ def extras(args: argparse.Namespace) -> int:
     if not rows:
         print(f"{args.out}: no detector statistics (not a bullet study?)", file=sys.stderr)
         return 2
-    cells = [[f"{row[k]:.2f}" if isinstance(row[k], float) else str(row[k]) for k in DETECTOR_HEADERS] for row in rows]
-    print_tables(f"{results.meta['config']['study']['name']}: detector", list(DETECTOR_HEADERS.values()), cells,
-                 width=200)
+    print_tables(f"{results.meta['config']['study']['name']}: detector", list(DETECTOR_HEADERS.values()),
+                 detector_cells(rows), width=200)
     written = write_detector_table(results, rows)
 
     config = load_config(args.config or results.meta["config_path"])

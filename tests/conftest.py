@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +14,11 @@ from gazefg.config import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "studies" / "paper.toml"
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    """``python -m gazefg.cli ARGS`` from the repository root, its output captured."""
+    return subprocess.run([sys.executable, "-m", "gazefg.cli", *args], capture_output=True, text=True, cwd=ROOT)
 
 
 @pytest.fixture

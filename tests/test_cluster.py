@@ -76,6 +76,7 @@ class Recording:
 
 def test_an_out_that_is_refused_shuts_the_executor_down(paper_config, tmp_path, monkeypatch):
     monkeypatch.setitem(EXECUTORS.table, "recording", f"{__name__}:Recording")
+    monkeypatch.setattr(Recording, "shut", [])  # a class attribute: fresh for each run of the test
     (tmp_path / "figures").mkdir()  # not a study: refused
     with pytest.raises(StudyError, match="not a gazefg study"):
         run_study(paper_config, tmp_path, runs=1, progress=False, executor="recording")

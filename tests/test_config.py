@@ -1,8 +1,6 @@
 """Config errors: each kind gives one clear line naming the file and the key; the CLI exits non-zero
 without a traceback."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -10,7 +8,7 @@ import pytest
 from gazefg.config import load_config
 from gazefg.errors import ConfigError
 
-from conftest import PAPER, ROOT
+from conftest import PAPER, ROOT, run_cli
 
 
 def write(tmp_path: Path, text: str, scenario: str | None = None) -> Path:
@@ -98,10 +96,6 @@ def _with_study(tmp_path: Path, line: str) -> Path:
     cfg = write(tmp_path, "")
     cfg.write_text(cfg.read_text().replace('[study]\n', f'[study]\n{line}\n'))
     return cfg
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gazefg.cli", *args], capture_output=True, text=True, cwd=ROOT)
 
 
 def test_cli_reports_one_line_and_exits_non_zero(tmp_path):

@@ -2,8 +2,6 @@
 
 import json
 from dataclasses import replace
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -13,7 +11,7 @@ from gazefg.files import read_csv
 from gazefg.report import group_table, load_results
 from gazefg.study import RunSpec, plan_runs, run_one, run_seed, run_study
 
-from conftest import PAPER, ROOT
+from conftest import PAPER, run_cli
 
 
 def small(paper_config, tmp_path, **kw):
@@ -156,8 +154,7 @@ def test_runs_completed_when_the_interrupt_came_are_saved_too(paper_config, tmp_
 
 def test_cli_study_then_plot(tmp_path):
     out = tmp_path / "out"
-    done = subprocess.run([sys.executable, "-m", "gazefg.cli", "study", str(PAPER), "--out", str(out), "--runs", "2",
-                           "--jobs", "2", "--no-progress"], capture_output=True, text=True, cwd=ROOT)
+    done = run_cli("study", str(PAPER), "--out", str(out), "--runs", "2", "--jobs", "2", "--no-progress")
     assert done.returncode == 0, done.stderr
     assert "prior-off" in done.stdout and "all visited" in done.stdout
     figures = {p.name for p in (out / "figures").iterdir()}
@@ -166,8 +163,7 @@ def test_cli_study_then_plot(tmp_path):
         assert name in figures
     for p in (out / "figures").glob("*.png"):
         p.unlink()
-    again = subprocess.run([sys.executable, "-m", "gazefg.cli", "plot", str(out)], capture_output=True, text=True,
-                           cwd=ROOT)
+    again = run_cli("plot", str(out))
     assert again.returncode == 0 and len(list((out / "figures").glob("*.png"))) == 6
     table = (out / "tables" / "summary.md").read_text()
     assert table.count("\n") == 2 + 4 and "prior-close" in table
@@ -175,9 +171,8 @@ def test_cli_study_then_plot(tmp_path):
 
 def test_cli_run_one_episode(tmp_path):
     out = tmp_path / "run1"
-    done = subprocess.run([sys.executable, "-m", "gazefg.cli", "run", str(PAPER), "--scenario", "prior-off",
-                           "--policy", "random", "--seed", "3", "--steps", "30", "--out", str(out)],
-                          capture_output=True, text=True, cwd=ROOT)
+    done = run_cli("run", str(PAPER), "--scenario", "prior-off", "--policy", "random", "--seed", "3", "--steps", "30",
+                   "--out", str(out))
     assert done.returncode == 0, done.stderr
     rows = read_csv(out / "summary.csv")
     assert len(rows) == 1 and rows[0]["policy"] == "random" and rows[0]["seed"] == "3" and rows[0]["steps"] == "30"
@@ -262,10 +257,6 @@ def test_bad_seeds_are_one_line_errors(paper_config, tmp_path):
         RunSpec("prior-off", "active", "ekf", 0, -5)
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "gazefg.cli", *args], capture_output=True, text=True, cwd=ROOT)
-
-
 def test_an_out_that_cannot_hold_a_study_is_a_one_line_error(paper_config, tmp_path):
     a_file = tmp_path / "a_file"
     a_file.write_text("mine")
@@ -275,7 +266,7 @@ def test_an_out_that_cannot_hold_a_study_is_a_one_line_error(paper_config, tmp_p
         small(paper_config, a_file / "sub")
     assert a_file.read_text() == "mine"
     for command in (["study", str(PAPER), "--runs", "1", "--no-progress"], ["run", str(PAPER), "--steps", "2"]):
-        done = _cli(*command, "--out", str(a_file / "sub"))
+        done = run_cli(*command, "--out", str(a_file / "sub"))
         assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
         assert "cannot write the study into --out" in done.stderr
 
@@ -306,7 +297,7 @@ def test_a_corrupt_study_json_is_named_and_the_runs_are_kept(paper_config, tmp_p
             read()
     assert {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in (tmp_path / "runs").iterdir()} == before
     for command in (["plot", str(tmp_path)], ["study", str(PAPER), "--out", str(tmp_path), "--resume"]):
-        done = _cli(*command)
+        done = run_cli(*command)
         assert done.returncode == 2 and done.stderr.count("\n") == 1 and "study.json: " in done.stderr, done.stderr
 
 
@@ -366,8 +357,6 @@ def test_figures_of_scenarios_whose_names_hold_a_dot_do_not_overwrite_each_other
 def test_tables_of_scenarios_with_different_landmark_counts(paper_config, tmp_path, capsys):
     """A two-landmark scenario beside the paper's four: its printed table has no L3/L4 columns, and
     the Markdown table pads its rows to the header, so every row has as many cells."""
-    from dataclasses import replace
-
     from gazefg.report import group_table, load_results, print_table, write_tables
     from gazefg.scenario import scenario_from_dict
 

@@ -32,13 +32,11 @@ def run(args: argparse.Namespace) -> int:
         raise StudyError("--resume and --overwrite contradict each other; choose one")
     executor = args.executor or ("distributed" if args.scheduler else "process")
     try:  # the options first, each error naming its option, before the config is even read
-        EXECUTORS.cls(executor)
-        EXECUTORS.check_params(executor, {"jobs": args.jobs, **({} if args.scheduler is None else {"scheduler": ""})})
+        accepted = EXECUTORS.params(executor)
     except ConfigError as exc:
-        if exc.key == "scheduler":
-            raise ConfigError(f"executor {executor!r} runs no cluster; use --executor distributed",
-                              key="--scheduler") from None
         raise ConfigError(exc.message, key="--executor") from None
+    if args.scheduler is not None and "scheduler" not in accepted:
+        raise ConfigError(f"executor {executor!r} runs no cluster; use --executor distributed", key="--scheduler")
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError(f"must be >= 1, got {args.jobs}", key="--jobs")
     config = load_config(args.config)

@@ -150,7 +150,7 @@ def _check_cameras(rig: Rig) -> None:
         if np.allclose(a.offset_m, b.offset_m):
             raise ConfigError(f"the bullet world's cameras need distinct positions (stereo needs a baseline), but "
                               f"[rig].offsets_m puts {a.name!r} and {b.name!r} both at {list(a.offset_m)} m; the "
-                              f"robot's default is [[0.0, 0.15], [0.0, 0.0], [0.0, -0.15]] (sim.bullet.robot_rig())")
+                              f"robot's default is {robot_rig().camera_offsets.tolist()} (sim.bullet.robot_rig())")
 
 
 def _finite(key: str, value, low: float, *, strict: bool = True) -> float:

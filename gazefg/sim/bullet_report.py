@@ -20,7 +20,7 @@ from ..plots import save_figure  # noqa: E402
 from ..report import Results, write_table  # noqa: E402
 from .bullet import BulletFrame  # noqa: E402
 
-__all__ = ["detector_table", "write_detector_table", "image_strip", "DETECTOR_HEADERS"]
+__all__ = ["detector_table", "detector_cells", "write_detector_table", "image_strip", "DETECTOR_HEADERS"]
 
 #: column of ``detector_table`` → header of the printed table
 DETECTOR_HEADERS = {
@@ -75,10 +75,14 @@ def _cell(value: Any) -> str:
     return f"{value:.2f}" if isinstance(value, float) else str(value)
 
 
+def detector_cells(rows: list[dict[str, Any]]) -> list[list[str]]:
+    """The detector table's cells, as printed and as written to ``detector.md``."""
+    return [[_cell(r[k]) for k in DETECTOR_HEADERS] for r in rows]
+
+
 def write_detector_table(results: Results, rows: list[dict[str, Any]]) -> list[Path]:
     """``tables/detector.csv`` (numbers) and ``tables/detector.md`` (the printed table)."""
-    cells = [[_cell(r[k]) for k in DETECTOR_HEADERS] for r in rows]
-    return write_table(results.out / "tables", "detector", rows, list(DETECTOR_HEADERS.values()), cells)
+    return write_table(results.out / "tables", "detector", rows, list(DETECTOR_HEADERS.values()), detector_cells(rows))
 
 
 def image_strip(frames: list[tuple[int, str, BulletFrame]], camera_names: tuple[str, ...], marker_ids: tuple[int, ...],
