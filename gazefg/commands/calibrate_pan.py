@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..hw.calibration import calibrate_pan_offsets, set_camera_key
+    from ..hw.calibration import calibrate_pan_offsets, set_camera_keys
     from ..hw.config import load_robot_config
     from ..hw.run import Terminated, sigterm_raises_terminated
 
@@ -38,10 +38,10 @@ def run(args: argparse.Namespace) -> int:
     except Terminated:
         print("gazefg: calibrate-pan terminated (SIGTERM); pans released, nothing written", file=sys.stderr)
         return 143
-    for k, (camera, offset) in enumerate(zip(config.cameras, np.rad2deg(offsets))):
-        print(f"{camera.name} (servo {camera.servo_id}): pan_offset_deg = {offset:.3f}")
-        if args.write:
-            set_camera_key(args.config, k, "pan_offset_deg", f"{offset:.3f}")
+    values = {k: f"{offset:.3f}" for k, offset in enumerate(np.rad2deg(offsets))}
+    for camera, value in zip(config.cameras, values.values()):
+        print(f"{camera.name} (servo {camera.servo_id}): pan_offset_deg = {value}")
     if args.write:
+        set_camera_keys(args.config, "pan_offset_deg", values)  # one write: all offsets or none
         print(f"written to {args.config}")
     return 0

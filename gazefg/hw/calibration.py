@@ -25,7 +25,7 @@ from .config import RobotConfig
 from .devices import Cameras, PanReading, PanServos, not_settled
 from .dynamixel import UNIT_RAD
 
-__all__ = ["calibrate_pans", "calibrate_pan_offsets", "calibrate_intrinsics", "set_camera_key", "Locator"]
+__all__ = ["calibrate_pans", "calibrate_pan_offsets", "calibrate_intrinsics", "set_camera_key", "set_camera_keys", "Locator"]
 
 #: (camera index, image) → direction of the calibration marker off that camera's optical axis, rad,
 #: counter-clockwise (left of the axis is positive), or ``None`` when it is not seen.
@@ -151,24 +151,32 @@ _CAMERA_HEADER = re.compile(r"^\s*\[\[\s*camera\s*\]\]\s*(#.*)?$")
 
 
 def set_camera_key(path: str | Path, camera: int, key: str, value_toml: str) -> None:
-    """Set ``key = value_toml`` in the ``camera``-th (0-based) ``[[camera]]`` table of a TOML file,
-    keeping everything else (comments, order) as it is. The file is replaced atomically: an
-    interrupted write leaves the old file whole."""
+    """Set ``key = value_toml`` in the ``camera``-th (0-based) ``[[camera]]`` table of a TOML file
+    (:func:`set_camera_keys` for one camera)."""
+    set_camera_keys(path, key, {camera: value_toml})
+
+
+def set_camera_keys(path: str | Path, key: str, values_toml: dict[int, str]) -> None:
+    """Set ``key`` in several ``[[camera]]`` tables of a TOML file — ``values_toml``: 0-based camera
+    index → TOML value — keeping everything else (comments, order) as it is. The file is replaced
+    once, atomically: an interrupted write leaves the old file whole, never some cameras changed."""
     path = Path(path)
     lines = path.read_text().splitlines(keepends=True)
     headers = [k for k, line in enumerate(lines) if _CAMERA_HEADER.match(line)]
-    if camera >= len(headers):
-        raise ConfigError(f"has {len(headers)} [[camera]] tables, no camera {camera + 1}", file=str(path))
-    start = headers[camera] + 1
-    end = next((k for k in range(start, len(lines)) if _HEADER.match(lines[k])), len(lines))
+    for camera in values_toml:
+        if not 0 <= camera < len(headers):
+            raise ConfigError(f"has {len(headers)} [[camera]] tables, no camera {camera + 1}", file=str(path))
     pattern = re.compile(rf"^\s*{re.escape(key)}\s*=")
-    new = f"{key} = {value_toml}\n"
-    for k in range(start, end):
-        if pattern.match(lines[k]):
-            lines[k] = new
-            break
-    else:
-        if not lines[start - 1].endswith("\n"):  # the header is the file's last line
-            lines[start - 1] += "\n"
-        lines.insert(start, new)
+    for camera in sorted(values_toml, reverse=True):  # from the end: an inserted line moves no later header
+        start = headers[camera] + 1
+        end = next((k for k in range(start, len(lines)) if _HEADER.match(lines[k])), len(lines))
+        new = f"{key} = {values_toml[camera]}\n"
+        for k in range(start, end):
+            if pattern.match(lines[k]):
+                lines[k] = new
+                break
+        else:
+            if not lines[start - 1].endswith("\n"):  # the header is the file's last line
+                lines[start - 1] += "\n"
+            lines.insert(start, new)
     write_atomic(path, "".join(lines))

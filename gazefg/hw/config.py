@@ -36,6 +36,7 @@ VIKY = "viky"
 #: "emulated": frames from an in-process emulator that the caller opens and passes to
 #: :func:`gazefg.hw.run.run_robot` (tests, benchmarks); the command line cannot open it.
 _CAMERA_BACKENDS = ("genicam", "opencv", "replay", "emulated")
+_DISTORTION_TERMS = (0, 4, 5, 8, 12, 14)
 
 
 def _shared(section: type, name: str):
@@ -267,6 +268,9 @@ def robot_config_from_dict(data: dict, file: str | None = None, base_dir: Path |
             it = _Table(intr, file, t.key("intrinsics"))
             intr = {n: it.number(n, positive=True) for n in ("fx", "fy", "cx", "cy")}
             intr["dist"] = it.numbers("dist", [], what="a list of finite numbers")
+            if len(intr["dist"]) not in _DISTORTION_TERMS:  # OpenCV would refuse it on every frame
+                raise it.error("dist", f"must hold 0, 4, 5, 8, 12 or 14 coefficients (OpenCV's distortion models), "
+                                       f"got {len(intr['dist'])}")
             size = [it.get(n, int, None, lambda v: v > 0, "an integer > 0, px") for n in ("width", "height")]
             if (size[0] is None) != (size[1] is None):
                 raise it.error("width" if size[0] is None else "height", "is missing (give both width and height)")

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import DeviceError
 from ..perception import Intrinsics, MarkerDetector, PanCamera, Perception
-from ..perception.detect import quad_centre, quad_side
+from ..perception.detect import opencv_message, quad_centre, quad_side
 from .devices import Frame
 from .robot import Detected
 
@@ -164,7 +164,7 @@ class MarkerPerception:
                 prepared = imaging.prepare(frame.image)
             except cv2.error as exc:  # e.g. a frame of 2 or 4 channels: a fault of that frame, not of the run
                 errors[imaging.name] = (f"the frame ({'×'.join(map(str, frame.image.shape))}, {frame.image.dtype}) "
-                                        f"could not be prepared for detection: {str(exc).strip().splitlines()[-1]}")
+                                        f"could not be prepared for detection: {opencv_message(exc)}")
                 continue
             report = self.detector.detect(prepared.image)
             for det in report.detections:

@@ -37,6 +37,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..loop import StepRecord
+from ..perception.detect import opencv_message
 from .devices import Frame
 
 __all__ = ["RunLog", "LogContents", "read_log", "read_images", "summarize"]
@@ -129,7 +130,7 @@ class RunLog:
                 else:
                     ok, data = cv2.imencode(".png", frame.image)
             except cv2.error as exc:
-                ok, why = False, str(exc).strip().splitlines()[-1].split("error: ", 1)[-1]
+                ok, why = False, opencv_message(exc)
             else:
                 why = "the encoder declined it"
             if not ok:

@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import ConfigError
 from .markers import ARUCO_DICTIONARY, MarkerPattern, check_marker_ids, marker_pattern
 
-__all__ = ["Detection", "DetectionReport", "MarkerDetector", "quad_centre"]
+__all__ = ["Detection", "DetectionReport", "MarkerDetector", "quad_centre", "opencv_message"]
 
 #: Largest side of the template the refinement aligns, px: beyond this, more pixels cost time and
 #: add little (the image pixels, not the template's, limit the accuracy).
@@ -130,7 +130,7 @@ class MarkerDetector:
             gray = _to_gray(image)
             candidates, failures = self._find(gray)
         except cv2.error as exc:
-            return DetectionReport(errors=(_one_line(exc),))
+            return DetectionReport(errors=(opencv_message(exc),))
         unknown: list[str] = []
         found: list[tuple[int, np.ndarray]] = []
         rejected = 0
@@ -195,8 +195,11 @@ def _parse_id(payload: str) -> int | None:
     return int(payload) if payload.isascii() and payload.isdigit() else None
 
 
-def _one_line(exc: Exception) -> str:
-    return " ".join(str(exc).split())
+def opencv_message(exc: Exception) -> str:
+    """An OpenCV error in one line: its last line, without the ``OpenCV(version) file:line: error:``
+    prefix (what a user can act on, e.g. ``(-215:Assertion failed) … in function 'cvtColor'``)."""
+    lines = str(exc).strip().splitlines() or [""]
+    return " ".join(lines[-1].split("error: ", 1)[-1].split())
 
 
 def _align(gray: np.ndarray, corners: np.ndarray, pattern: MarkerPattern) -> np.ndarray | None:

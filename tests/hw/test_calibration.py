@@ -143,11 +143,30 @@ def test_calibration_results_are_written_into_the_right_camera_table(tmp_path, s
     config = write_config(tmp_path, servo_bus, rosbridge)
     set_camera_key(config, 1, "pan_offset_deg", "2.5")
     set_camera_key(config, 1, "pan_offset_deg", "-1.25")  # replaced, not added twice
-    set_camera_key(config, 2, "intrinsics", "{ fx = 510.0, fy = 511.0, cx = 320.0, cy = 240.0, dist = [0.1] }")
+    set_camera_key(config, 2, "intrinsics",
+                   "{ fx = 510.0, fy = 511.0, cx = 320.0, cy = 240.0, dist = [0.1, 0.0, 0.0, 0.0, 0.0] }")
     loaded = load_robot_config(config)
     assert [round(math.degrees(c.pan_offset_rad), 3) for c in loaded.cameras] == [0.0, -1.25, 0.0]
-    assert loaded.cameras[2].intrinsics == {"fx": 510.0, "fy": 511.0, "cx": 320.0, "cy": 240.0, "dist": [0.1]}
+    assert loaded.cameras[2].intrinsics == {"fx": 510.0, "fy": 511.0, "cx": 320.0, "cy": 240.0,
+                                            "dist": [0.1, 0.0, 0.0, 0.0, 0.0]}
     assert config.read_text().count("pan_offset_deg") == 1
+
+
+def test_all_pan_offsets_are_written_in_one_replacement(tmp_path, servo_bus, rosbridge):
+    """calibrate-pan's three offsets go into the file at once (an interrupt cannot leave some
+    cameras changed); a camera the file does not have changes nothing."""
+    from gazefg.hw.calibration import set_camera_keys
+    from gazefg.hw.config import load_robot_config
+
+    from .conftest import write_config
+
+    config = write_config(tmp_path, servo_bus, rosbridge)
+    set_camera_keys(config, "pan_offset_deg", {0: "1.5", 1: "-2.0", 2: "0.25"})
+    assert [round(math.degrees(c.pan_offset_rad), 3) for c in load_robot_config(config).cameras] == [1.5, -2.0, 0.25]
+    before = config.read_text()
+    with pytest.raises(ConfigError, match="has 3 \\[\\[camera\\]\\] tables, no camera 4"):
+        set_camera_keys(config, "pan_offset_deg", {0: "9.0", 3: "9.0"})
+    assert config.read_text() == before
 
 
 def test_camera_headers_with_comments_are_counted_and_the_file_is_replaced_whole(tmp_path, servo_bus, rosbridge):

@@ -211,6 +211,9 @@ def test_gaze_outside_the_servo_range_is_clamped_and_reported_once(tmp_path, ser
      r"robot.toml: servos.gaze_min_deg: must be a finite number, got -inf$"),
     (lambda t: t.replace("servo_id = 2", "servo_id = 2\nmount_m = [0.1, inf]"),
      r"robot.toml: camera\[2\].mount_m: must be a list \[x, y\] of finite numbers, m, got \[0.1, inf\]$"),
+    (lambda t: t.replace("servo_id = 1", "servo_id = 1\nintrinsics = { fx = 500.0, fy = 500.0, cx = 32.0, cy = 24.0, "
+                                         "dist = [0.1, 0.2, 0.3] }"),
+     r"robot.toml: camera\[1\].intrinsics.dist: must hold 0, 4, 5, 8, 12 or 14 coefficients .*, got 3$"),
     (lambda t: t.replace("[navigator]", '[policy]\nsamples = "ten"\n[navigator]'),
      r"robot.toml: policy.samples: must be int, got 'ten'$"),
     (lambda t: t.replace("[navigator]", "[estimator]\ncontrol_cov = 1\n[navigator]"),
