@@ -20,10 +20,23 @@ import numpy as np
 
 from .errors import ConfigError
 from .files import not_a_file, read_toml
+from .models import MAX_VARIANCE, MIN_VARIANCE
 from .navigation import NavigationConfig
 from .parts import Choice, PartSettings, make_belief, make_navigator, make_policy, make_world
 from .registry import Registry, did_you_mean
-from .rig import PAN_LIMIT_DEG, PAPER_MODES_DEG, Camera, ContinuousGaze, DetectionModel, Rig
+from .rig import (
+    MAX_FOV_DEG,
+    MAX_PAN_DEG,
+    PAN_LIMIT_DEG,
+    PAPER_MODES_DEG,
+    BearingVariance,
+    Camera,
+    ContinuousGaze,
+    DetectDistanceM,
+    DetectionModel,
+    RangeM,
+    Rig,
+)
 from .scenario import Scenario, load_scenario
 from .schema import (
     Check,
@@ -38,7 +51,7 @@ from .schema import (
 __all__ = [
     "RigConfig", "MotionConfig", "NavigationConfig", "StudySection", "StudyConfig", "load_config",
     "config_from_dict", "single_run", "Variances", "StepLength", "GazeDeg", "RangeM", "DetectDistanceM",
-    "BearingVariance", "MIN_VARIANCE", "MAX_VARIANCE", "MIN_DT_S", "MAX_DT_S", "MAX_STEPS", "MAX_RUNS",
+    "BearingVariance", "MIN_VARIANCE", "MAX_VARIANCE", "MIN_DT_S", "MAX_DT_S", "MAX_STEPS", "StepCount", "MAX_RUNS",
 ]
 
 
@@ -64,14 +77,10 @@ def _gaze_kind(v) -> str | None:
 
 
 def _pan_limits(v) -> str | None:
-    return None if -180.0 <= v[0] < v[1] <= 180.0 else "must be [lowest, highest] degrees within [-180, 180]"
+    ok = -MAX_PAN_DEG <= v[0] < v[1] <= MAX_PAN_DEG
+    return None if ok else f"must be [lowest, highest] degrees within [-{MAX_PAN_DEG:g}, {MAX_PAN_DEG:g}]"
 
 
-#: The smallest and the largest noise variance a config may give (of a position, m², an angle, rad²,
-#: or a speed, (m/s)², (rad/s)²): σ from 10 µm to 100 m — beyond any sensor or base either way, and
-#: far from what makes the Gaussian algebra of the update and the reward lose a matrix (an inverse of
-#: 5e-324 is infinite).
-MIN_VARIANCE, MAX_VARIANCE = 1e-10, 1e4
 #: two noise variances, e.g. [σx², σy²] or [σv², σω²]
 Variances = Annotated[list[float], Check(length=2, ge=MIN_VARIANCE, le=MAX_VARIANCE)]
 #: the shortest and the longest step, s: one observation and one decision per step (the paper's is 1 s)
@@ -81,14 +90,10 @@ StepLength = Annotated[float, Check(ge=MIN_DT_S, le=MAX_DT_S, unit="s")]
 #: The most steps of one run. A run holds its step records in memory (~1 kB each, more with many
 #: landmarks) and writes them as one table, so this bounds a worker's memory to ~100 MB.
 MAX_STEPS = 100_000
+#: the steps of one run (the study's, the robot's, an environment's episode)
+StepCount = Annotated[int, Check(ge=1, le=MAX_STEPS)]
 #: The most runs per scenario, policy and estimator: the study plans (and its tables hold) every run.
 MAX_RUNS = 10_000
-#: a camera's detection range, m
-RangeM = Annotated[float, Check(gt=0, le=1000, unit="m")]
-#: a distance of the detection model, m
-DetectDistanceM = Annotated[float, Check(ge=0, le=1000, unit="m")]
-#: one camera's bearing noise variance, rad²
-BearingVariance = Annotated[float, Check(ge=MIN_VARIANCE, le=10, unit="rad²")]
 #: a gaze angle, degrees: within one turn
 GazeDeg = Annotated[list[float], Check(ge=-180, le=180, unit="degrees")]
 _Names = Annotated[list[str], Check(rule=_names)]
@@ -98,7 +103,7 @@ _Names = Annotated[list[str], Check(rule=_names)]
 class RigConfig:
     """``[rig]``: the cameras and the noise of what they measure (the paper's rig by default)."""
 
-    fov_deg: Annotated[float, Check(gt=0, le=360, unit="degrees")] = 50.0
+    fov_deg: Annotated[float, Check(gt=0, le=MAX_FOV_DEG, unit="degrees")] = 50.0
     range_m: RangeM = 2.5
     gaze_deg: dict[str, GazeDeg] = field(default_factory=lambda: {m: list(g) for m, g in PAPER_MODES_DEG.items()})
     offsets_m: Annotated[list[Annotated[list[float], Check(ge=-10, le=10, unit="m")]], Check(rule=_offsets)] = field(
@@ -112,7 +117,7 @@ class RigConfig:
     gaze: Annotated[str, Check(rule=_gaze_kind)] = "modes"
     pan_limits_deg: Annotated[list[float], Check(length=2, rule=_pan_limits)] = field(
         default_factory=lambda: [-PAN_LIMIT_DEG, PAN_LIMIT_DEG])
-    gaze_resolution_deg: Annotated[float, Check(gt=0, le=360, unit="degrees")] = 1.0
+    gaze_resolution_deg: Annotated[float, Check(gt=0, le=2 * MAX_PAN_DEG, unit="degrees")] = 1.0
 
     def build(self) -> Rig:
         """The :class:`~gazefg.rig.Rig` this section describes."""
@@ -151,7 +156,7 @@ class StudySection:
     name: str = "study"
     seed: NonNegativeInt = 2015
     runs: Annotated[int, Check(ge=1, le=MAX_RUNS)] = 10
-    steps: Annotated[int, Check(ge=1, le=MAX_STEPS)] = 150
+    steps: StepCount = 150
     dt: StepLength = 1.0
     policies: _Names = field(default_factory=lambda: ["active", "fixed"])
     estimators: _Names = field(default_factory=lambda: ["ekf"])

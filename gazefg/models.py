@@ -11,9 +11,12 @@ from functools import lru_cache
 
 import numpy as np
 
+from ._fastpath import robot_frame
 from .types import Control
 
 __all__ = [
+    "MIN_VARIANCE",
+    "MAX_VARIANCE",
     "wrap_angle",
     "displacement",
     "transition",
@@ -41,6 +44,11 @@ PAPER_CONTROL_COV.setflags(write=False)
 
 #: The floor of ‖d‖² in the bearing Jacobian :func:`bearing_jacobian`, m².
 BEARING_FLOOR_M2 = 1e-12
+#: The smallest and the largest noise variance a config or a rig may give (of a position, m², an
+#: angle, rad², or a speed, (m/s)², (rad/s)²): σ from 10 µm to 100 m — beyond any sensor or base
+#: either way, and far from what makes the Gaussian algebra of the update and the reward lose a
+#: matrix (an inverse of 5e-324 is infinite).
+MIN_VARIANCE, MAX_VARIANCE = 1e-10, 1e4
 
 
 def wrap_angle(angle_rad: np.ndarray | float, out: np.ndarray | None = None) -> np.ndarray:
@@ -153,9 +161,8 @@ def to_robot_frame(points_world: np.ndarray, pose: np.ndarray) -> np.ndarray:
     x, y, th = (float(p) for p in pose)
     c, s = math.cos(th), math.sin(th)
     points = np.asarray(points_world, dtype=float)
-    if points.ndim == 2 and len(points) <= 8:  # a scenario's landmarks, every step: on floats
-        rows = [(c * (px - x) + s * (py - y), -s * (px - x) + c * (py - y)) for px, py in points.tolist()]
-        return np.array(rows).reshape(points.shape)
+    if points.ndim == 2 and len(points) <= 8:  # a scenario's landmarks, every step
+        return np.array(robot_frame(points.tolist(), x, y, c, s)).reshape(points.shape)
     d = points - np.array([x, y])
     return np.stack((c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]), axis=-1)
 

@@ -7,19 +7,24 @@ for both. Angles are radians inside; the config's ``*_deg`` fields are converted
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from itertools import combinations
 from types import MappingProxyType
+from typing import Annotated
 
 import numpy as np
 
+from ._fastpath import shallow_copy
 from .errors import ConfigError
-from .models import bearing, wrap_angle
+from .models import MIN_VARIANCE, bearing, wrap_angle
 from .registry import did_you_mean
+from .schema import Check, Probability, checked
 from .types import Observation
 
-__all__ = ["Camera", "ContinuousGaze", "DetectionModel", "Look", "Rig", "PAPER_MODES_DEG", "PAN_LIMIT_DEG"]
+__all__ = ["Camera", "ContinuousGaze", "DetectionModel", "Look", "Rig", "PAPER_MODES_DEG", "PAN_LIMIT_DEG",
+           "MAX_FOV_DEG", "MAX_PAN_DEG", "RangeM", "DetectDistanceM", "BearingVariance"]
 
 #: The paper's six modes: gaze of the (left, middle, right) cameras in degrees (docs/model.md).
 PAPER_MODES_DEG: dict[str, tuple[float, float, float]] = {
@@ -35,28 +40,49 @@ PAPER_MODES_DEG: dict[str, tuple[float, float, float]] = {
 #: The robot's pan mounts turn ±100° (the bullet robot's joints ±1.75 rad).
 PAN_LIMIT_DEG = 100.0
 
+# The bounds of the rig's values, declared once: the parts below check them (``@checked``), and
+# ``[rig]`` (``gazefg.config.RigConfig``) takes the same types — in degrees where it is written in
+# degrees, from the same constants.
+#: the widest angle of view of a camera (a full turn), degrees
+MAX_FOV_DEG = 360.0
+#: the farthest a pan limit may be from straight ahead (half a turn), degrees
+MAX_PAN_DEG = 180.0
+#: a camera's angle of view α, rad
+FovRad = Annotated[float, Check(gt=0, le=math.radians(MAX_FOV_DEG), unit="rad")]
+#: a camera's detection range, m
+RangeM = Annotated[float, Check(gt=0, le=1000, unit="m")]
+#: a distance of the detection model, m
+DetectDistanceM = Annotated[float, Check(ge=0, le=1000, unit="m")]
+#: one camera's bearing noise variance, rad²
+BearingVariance = Annotated[float, Check(ge=MIN_VARIANCE, le=10, unit="rad²")]
 
+
+def _pan_limits_rad(v) -> str | None:
+    limit = math.radians(MAX_PAN_DEG)
+    return None if -limit <= v[0] < v[1] <= limit else f"must be [lowest, highest] within [-{MAX_PAN_DEG:g}°, " \
+        f"{MAX_PAN_DEG:g}°] (in rad)"
+
+
+@checked
 @dataclass(frozen=True)
 class ContinuousGaze:
     """Gaze beyond named modes: any pan angle within the limits, on a lattice of the resolution.
 
     Attributes:
-        limits_rad: (lowest, highest) pan angle of every camera, rad.
-        resolution_rad: the pans' step, rad: a gaze the rig accepts is a multiple of it, and a
-            policy's search over the angles stops there.
+        limits_rad: (lowest, highest) pan angle of every camera, rad, within ±:data:`MAX_PAN_DEG`.
+        resolution_rad: the pans' step, rad (at most the pan range): a gaze the rig accepts is a
+            multiple of it, and a policy's search over the angles stops there.
     """
 
-    limits_rad: tuple[float, float] = (-np.radians(PAN_LIMIT_DEG), np.radians(PAN_LIMIT_DEG))
-    resolution_rad: float = np.radians(1.0)
+    limits_rad: Annotated[tuple[float, float], Check(rule=_pan_limits_rad)] = (
+        -np.radians(PAN_LIMIT_DEG), np.radians(PAN_LIMIT_DEG))
+    resolution_rad: Annotated[float, Check(gt=0, unit="rad")] = np.radians(1.0)
 
     def __post_init__(self) -> None:
         low, high = (float(v) for v in self.limits_rad)
-        if not (np.isfinite(low) and np.isfinite(high) and -np.pi <= low < high <= np.pi):
-            raise ConfigError(f"must be [lowest, highest] within [-180°, 180°], got "
-                              f"{np.degrees([low, high]).tolist()}°", key="rig.pan_limits_deg")
-        if not (np.isfinite(self.resolution_rad) and 0 < self.resolution_rad <= high - low):
-            raise ConfigError(f"must be > 0 and at most the pan range, got {np.degrees(self.resolution_rad):g}°",
-                              key="rig.gaze_resolution_deg")
+        if self.resolution_rad > high - low:  # a rule across the two (the config's keys name it)
+            raise ConfigError(f"must be at most the pan range {np.degrees(high - low):g}°, got "
+                              f"{np.degrees(self.resolution_rad):g}°", key="rig.gaze_resolution_deg")
         object.__setattr__(self, "limits_rad", (low, high))
         object.__setattr__(self, "resolution_rad", float(self.resolution_rad))
 
@@ -75,23 +101,25 @@ class ContinuousGaze:
         return np.unique(self.snap(centre + step_rad * np.arange(n)))
 
 
+@checked
 @dataclass(frozen=True)
 class Camera:
     """One camera on a pan mount.
 
     Attributes:
         name: a label (``left``, ``middle``, ``right`` on the paper's rig).
-        fov_rad: horizontal angle of view α, rad.
+        fov_rad: horizontal angle of view α, rad, in (0, 2π].
         range_m: maximum range r_max at which a landmark is detected, m.
         offset_m: position of the pan axis in the robot frame, shape (2,), m (the paper: the origin).
     """
 
     name: str
-    fov_rad: float
-    range_m: float
+    fov_rad: FovRad
+    range_m: RangeM
     offset_m: tuple[float, float] = (0.0, 0.0)
 
 
+@checked
 @dataclass(frozen=True)
 class DetectionModel:
     """The chance p_d that a camera detects a landmark inside its cone, as a function of range.
@@ -104,22 +132,14 @@ class DetectionModel:
     Attributes:
         p: p_d near the camera, in [0, 1].
         p_at_range: p_d at r_max, in [0, 1]; ``None``: ``p`` (no fall-off).
-        falloff_from_m: range from which p_d falls towards ``p_at_range``, m (≥ 0).
-        near_m: nothing closer than this is detected, m (≥ 0).
+        falloff_from_m: range from which p_d falls towards ``p_at_range``, m.
+        near_m: nothing closer than this is detected, m.
     """
 
-    p: float = 1.0
-    p_at_range: float | None = None
-    falloff_from_m: float = 0.0
-    near_m: float = 0.0
-
-    def __post_init__(self) -> None:
-        for key, value in (("p_detect", self.p), ("p_detect_at_range", self.p_at_range)):
-            if value is not None and not (np.isfinite(value) and 0.0 <= value <= 1.0):
-                raise ConfigError(f"must be a probability in [0, 1], got {value!r}", key=f"rig.{key}")
-        for key, value in (("p_detect_falloff_m", self.falloff_from_m), ("p_detect_near_m", self.near_m)):
-            if not (np.isfinite(value) and value >= 0.0):
-                raise ConfigError(f"must be a finite range >= 0 m, got {value!r}", key=f"rig.{key}")
+    p: Probability = 1.0
+    p_at_range: Probability | None = None
+    falloff_from_m: DetectDistanceM = 0.0
+    near_m: DetectDistanceM = 0.0
 
     @property
     def perfect(self) -> bool:
@@ -139,6 +159,7 @@ class DetectionModel:
         return np.where(r < self.near_m, 0.0, out) if self.near_m > 0.0 else out
 
 
+@checked
 @dataclass(frozen=True, eq=False)
 class Rig:
     """Cameras, named modes (one gaze angle per camera) and the sensor noise of what they measure.
@@ -159,7 +180,7 @@ class Rig:
     cameras: tuple[Camera, ...]
     modes: Mapping[str, tuple[float, ...]]
     stereo_cov: np.ndarray = field(default_factory=lambda: np.diag([0.01, 0.02]))
-    bearing_var: float = 0.05
+    bearing_var: BearingVariance = 0.05
     detection: DetectionModel = field(default_factory=DetectionModel)
     continuous: ContinuousGaze | None = None
     shared_draws: bool = False
@@ -175,15 +196,9 @@ class Rig:
                     f"mode {name!r} gives {len(gaze)} gaze angles for {len(self.cameras)} cameras",
                     key=f"rig.gaze_deg.{name}",
                 )
-        for c in self.cameras:
-            if not (0 < c.fov_rad <= 2 * np.pi and c.range_m > 0):
-                raise ConfigError(f"camera {c.name!r}: the angle of view must be in (0, 2π] rad and the range "
-                                  f"> 0 m, got {c.fov_rad} rad and {c.range_m} m", key="rig")
         stereo_cov = np.array(self.stereo_cov, dtype=float).reshape(2, 2)
         if not np.allclose(stereo_cov, stereo_cov.T) or np.linalg.eigvalsh(stereo_cov)[0] <= 0:
             raise ConfigError(f"must be symmetric positive definite, got {stereo_cov.tolist()}", key="rig.stereo_var")
-        if not self.bearing_var > 0:
-            raise ConfigError(f"must be > 0, got {self.bearing_var}", key="rig.bearing_var")
         if self.continuous is not None:
             low, high = self.continuous.limits_rad
             for name, gaze in self.modes.items():
@@ -290,8 +305,7 @@ class Rig:
             raise ConfigError("candidate gazes must be finite", key="gaze")
         # The cameras and the noise are this rig's, checked already: only the gaze-dependent
         # attributes are new (a policy makes one such rig per search round).
-        twin = object.__new__(Rig)
-        twin.__dict__.update(self.__dict__)
+        twin = shallow_copy(self)
         names = tuple(f"g{i}" for i in range(len(gazes)))
         twin.__dict__.update(modes=MappingProxyType(dict(zip(names, map(tuple, gazes.tolist())))), shared_draws=True,
                              _names=names, _gazes=gazes, _cos_gaze=np.cos(gazes), _sin_gaze=np.sin(gazes))

@@ -6,12 +6,12 @@ radians.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
 import numpy as np
 
+from ._fastpath import all_finite, positive_definite
 from .errors import EstimatorError
 
 __all__ = ["Control", "Observation", "ObservationKind"]
@@ -48,8 +48,8 @@ class Observation:
     origin: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def __post_init__(self) -> None:
-        # Checked on plain floats: the world makes a few of these every step, and numpy's per-call
-        # overhead (eigvalsh, isfinite) cost ~90 µs an observation — most of a kinematic step.
+        # The world makes a few of these every step: checked on floats (numpy's isfinite and
+        # eigvalsh cost more in call overhead than the checks).
         dim = {"stereo": 2, "bearing": 1}.get(self.kind)
         if dim is None:
             raise EstimatorError(f"observation of landmark {self.landmark}: unknown kind {self.kind!r}")
@@ -64,14 +64,12 @@ class Observation:
                 f"{np.shape(self.noise)}, {np.shape(self.origin)}"
             )
         n = noise.tolist()
-        if not all(map(math.isfinite, [*value.tolist(), *n[0], *n[-1], *origin.tolist()])):
+        if not all_finite([*value.tolist(), *n[0], *n[-1], *origin.tolist()]):
             raise EstimatorError(
                 f"{self.kind} observation of landmark {self.landmark} from cameras {self.cameras} "
                 f"holds a non-finite number: value={value.tolist()}, noise={n}"
             )
-        # positive definite as numpy.linalg.eigvalsh judges it (from the lower triangle): a 2 × 2 one
-        # has a positive leading entry and determinant
-        if not (n[0][0] > 0.0 and (dim == 1 or n[0][0] * n[1][1] - n[1][0] * n[1][0] > 0.0)):
+        if not positive_definite(n):
             raise EstimatorError(
                 f"{self.kind} observation of landmark {self.landmark}: noise covariance must be "
                 f"positive definite, got {n}"

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Annotated, Protocol, runtime_checkable
 
 import numpy as np
 
+from ._fastpath import visits_along
 from .schema import Check
 from .types import Control, Observation
 
@@ -92,17 +92,7 @@ class VisitTracker:
         """Record the true robot position ``pose[:2]`` (world frame, m)."""
         b = np.asarray(pose[:2], dtype=float)
         a = b if self._last is None else self._last
-        # segment_distance on floats, for the landmarks not visited yet (the worlds call this every step)
-        (ax, ay), (bx, by) = a.tolist(), b.tolist()
-        abx, aby = bx - ax, by - ay
-        length2 = abx * abx + aby * aby
-        for j, (px, py) in enumerate(self._points):
-            if self.visited[j]:
-                continue
-            along = (px - ax) * abx + (py - ay) * aby
-            t = min(max(along / (length2 if length2 > 0.0 else 1.0), 0.0), 1.0)
-            if math.hypot(px - (ax + t * abx), py - (ay + t * aby)) <= self._radius:
-                self.visited[j] = True
+        visits_along(self._points, self.visited, a.tolist(), b.tolist(), self._radius)  # segment_distance ≤ r
         self._last = b
 
     def jump(self, pose: np.ndarray) -> None:

@@ -48,8 +48,8 @@ def test_the_gaze_space_snaps_to_its_lattice_within_its_limits():
 
 
 @pytest.mark.parametrize(("limits", "resolution", "key"), [
-    ((0.5, -0.5), DEG, "rig.pan_limits_deg"), ((-4.0, 1.0), DEG, "rig.pan_limits_deg"),
-    ((-1.0, 1.0), 0.0, "rig.gaze_resolution_deg"), ((-1.0, 1.0), 3.0, "rig.gaze_resolution_deg"),
+    ((0.5, -0.5), DEG, "limits_rad"), ((-4.0, 1.0), DEG, "limits_rad"),
+    ((-1.0, 1.0), 0.0, "resolution_rad"), ((-1.0, 1.0), 3.0, "rig.gaze_resolution_deg"),
 ])
 def test_a_bad_gaze_space_names_its_key(limits, resolution, key):
     with pytest.raises(ConfigError) as caught:

@@ -272,8 +272,10 @@ def test_vector_envs_of_eight_copies_run(paper_config):
     ({"reward": "visit"}, "reward: unknown reward 'visit' (did you mean 'visits'?)"),
     ({"estimator": "ekff"}, "estimator: unknown estimator 'ekff' (did you mean 'ekf'?)"),
     ({"scenario": "prior-of"}, "no scenario 'prior-of' (did you mean 'prior-off'?)"),
-    ({"zeta": -1.0}, "zeta: must be a finite number >= 0"),
-    ({"steps": 0}, "steps: must be an integer >= 1"),
+    ({"zeta": -1.0}, "zeta: must be in [0, 1000], got -1.0"),
+    ({"travel_deg": float("inf")}, "travel_deg: must be finite, got inf"),
+    ({"samples": 0}, "samples: must be an integer in [1, 10000], got 0"),
+    ({"steps": 0}, "steps: must be an integer in [1, 100000], got 0"),
     ({"render_mode": "human"}, "render_mode: must be None or 'rgb_array'"),
 ])
 def test_bad_arguments_are_one_clear_error(paper_config, kwargs, message):

@@ -10,6 +10,7 @@ from scipy.stats import multivariate_normal
 from gazefg import Rig
 from gazefg.errors import EstimatorError
 from gazefg.reward import RewardWeights, landmark_information_gains, landmark_kl_samples, total_reward
+from gazefg import _fastpath as fast
 from gazefg.reward import gaussian
 from gazefg.rig import Camera
 from gazefg.testing import reference_kl_samples
@@ -21,7 +22,7 @@ def test_two_by_two_closed_forms_match_numpy():
     np.testing.assert_allclose(gaussian.inv(SPD), np.linalg.inv(SPD))
     np.testing.assert_allclose(gaussian.logdet(SPD), np.linalg.slogdet(SPD)[1])
     for cov in SPD:
-        np.testing.assert_allclose(gaussian.cholesky(cov.tolist()), np.linalg.cholesky(cov), rtol=1e-15)
+        np.testing.assert_allclose(fast.cholesky(cov.tolist()), np.linalg.cholesky(cov), rtol=1e-15)
     big = np.eye(3) * 2.0
     np.testing.assert_allclose(gaussian.inv(big), np.eye(3) / 2)
     assert np.isnan(gaussian.logdet(np.array([[1.0, 2.0], [2.0, 1.0]])))
@@ -37,14 +38,14 @@ def test_cholesky_of_a_degenerate_or_invalid_covariance():
                 + [R @ np.diag([s, 0.0]) @ R.T for R, s in zip(turns, rng.uniform(1e-3, 10.0, 2000))]  # as a prediction turns it
                 + [np.diag([0.0, 0.3]), np.diag([0.3, 0.0]), np.zeros((2, 2))])
     for cov in singular:
-        factor = np.array(gaussian.cholesky(cov.tolist()))
+        factor = np.array(fast.cholesky(cov.tolist()))
         assert np.isfinite(factor).all() and factor[0, 1] == 0.0
         np.testing.assert_allclose(factor @ factor.T, cov, rtol=1e-12, atol=1e-14 * np.trace(cov))
     for bad in ([[1.0, 2.0], [2.0, 1.0]], [[0.0, 0.5], [0.5, 1.0]], [[-1.0, 0.0], [0.0, 1.0]], [[1.0, 0.0], [0.0, -1e-3]],
                 [[np.nan, 0.0], [0.0, 1.0]], [[1.0, 0.0], [0.0, np.nan]], [[1.0, 5.0], [0.0, 1.0]],
                 [[1.0, 0.2 + 1e-6], [0.2, 1.0]]):  # the last two not symmetric
-        assert np.isnan(gaussian.cholesky(bad)).any(), bad
-    assert np.isinf(gaussian.cholesky([[np.inf, 0.0], [0.0, 1.0]])).any()
+        assert np.isnan(fast.cholesky(bad)).any(), bad
+    assert np.isinf(fast.cholesky([[np.inf, 0.0], [0.0, 1.0]])).any()
 
 
 def _general_update_kl(prior: np.ndarray, info: np.ndarray, info_vector: np.ndarray) -> np.ndarray:
@@ -60,7 +61,7 @@ def test_closed_form_bearing_kl_matches_the_general_update():
     var = 0.05
     for cov, jacobians in zip(SPD, H):
         for h in jacobians:
-            c, q = gaussian.bearing_update_kl(cov.tolist(), h.tolist(), var)
+            c, q = fast.bearing_update_kl(cov.tolist(), h.tolist(), var)
             assert c > 0 and q > 0
             for iota in (0.0, 0.3, -1.2):
                 want = _general_update_kl(cov, np.outer(h, h) / var, iota * h / var)
@@ -72,7 +73,7 @@ def test_closed_form_stereo_kl_matches_the_general_update(W):
     """c + ξᵀEξ against the update with Λ = n·W⁻¹, η = W⁻¹ξ, for one and three looks."""
     for cov in SPD:
         for n in (1.0, 3.0):
-            c, E = gaussian.stereo_update_kl(cov.tolist(), W.tolist(), n)
+            c, E = fast.stereo_update_kl(cov.tolist(), W.tolist(), n)
             assert c > 0
             np.testing.assert_allclose(E, np.transpose(E), rtol=1e-12)
             for xi in (np.zeros(2), np.array([0.05, -0.1]), np.array([-0.4, 0.3])):
@@ -84,11 +85,11 @@ def test_closed_form_kl_terms_of_a_non_covariance_are_nan():
     """Not a ValueError from math.log or a ZeroDivisionError: NaN, which the reward reports as an
     EstimatorError naming the landmark."""
     not_psd = [[1.0, 2.0], [2.0, 1.0]]
-    assert np.isnan(gaussian.bearing_update_kl(not_psd, [1.0, -1.0], 0.05)).all()
-    assert np.isnan(gaussian.bearing_update_kl([[np.nan, 0.0], [0.0, 1.0]], [1.0, 0.0], 0.05)).all()
-    c, E = gaussian.stereo_update_kl(not_psd, [[0.01, 0.0], [0.0, 0.01]], 3.0)
+    assert np.isnan(fast.bearing_update_kl(not_psd, [1.0, -1.0], 0.05)).all()
+    assert np.isnan(fast.bearing_update_kl([[np.nan, 0.0], [0.0, 1.0]], [1.0, 0.0], 0.05)).all()
+    c, E = fast.stereo_update_kl(not_psd, [[0.01, 0.0], [0.0, 0.01]], 3.0)
     assert np.isnan(c) and np.isnan(E).all()
-    c, E = gaussian.stereo_update_kl([[-0.01, 0.0], [0.0, -0.01]], [[0.01, 0.0], [0.0, 0.01]], 1.0)  # det D = 0
+    c, E = fast.stereo_update_kl([[-0.01, 0.0], [0.0, -0.01]], [[0.01, 0.0], [0.0, 0.01]], 1.0)  # det D = 0
     assert np.isnan(c) and np.isnan(E).all()
 
 
@@ -174,7 +175,7 @@ def test_n_stereo_looks_equal_one_look_at_their_average_with_noise_over_n():
 
 
 def stereo_only_rig(n_cameras: int) -> Rig:
-    cams = tuple(Camera(f"c{i}", 2 * np.pi, 1e6) for i in range(n_cameras))  # sees everything, always
+    cams = tuple(Camera(f"c{i}", 2 * np.pi, 1000.0) for i in range(n_cameras))  # sees everything, always
     return Rig(cams, {"all": (0.0,) * n_cameras})
 
 
@@ -235,7 +236,7 @@ def test_a_degenerate_gaussian_is_scored_not_rejected(rig, cov):
 
 
 def test_bearing_gain_is_smaller_than_stereo_gain():
-    mono = Rig((Camera("c", 2 * np.pi, 1e6),), {"only": (0.0,)})
+    mono = Rig((Camera("c", 2 * np.pi, 1000.0),), {"only": (0.0,)})
     stereo = stereo_only_rig(2)
     mean, cov = np.array([[1.5, 0.3]]), SPD[:1]
     g_mono = landmark_information_gains(mean, cov, mono, 20_000, np.random.default_rng(1))[0, 0]

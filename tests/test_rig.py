@@ -113,16 +113,33 @@ def test_detection_model_is_flat_by_default_and_falls_off_linearly():
     assert not DetectionModel(near_m=0.3).perfect
 
 
-@pytest.mark.parametrize("kwargs, key", [({"p": 1.5}, "rig.p_detect"), ({"p_at_range": -0.1}, "rig.p_detect_at_range"),
-                                         ({"falloff_from_m": -1.0}, "rig.p_detect_falloff_m"),
-                                         ({"near_m": float("inf")}, "rig.p_detect_near_m"),
-                                         ({"p": float("nan")}, "rig.p_detect")])
-def test_detection_model_rejects_bad_values_naming_the_key(kwargs, key):
+@pytest.mark.parametrize("kwargs, message", [({"p": 1.5}, "p: must be in [0, 1], got 1.5"),
+                                             ({"p_at_range": -0.1}, "p_at_range: must be in [0, 1], got -0.1"),
+                                             ({"falloff_from_m": -1.0}, "falloff_from_m: must be in [0, 1000] m, got -1.0"),
+                                             ({"near_m": float("inf")}, "near_m: must be finite, got inf"),
+                                             ({"p": float("nan")}, "p: must be finite, got nan")])
+def test_detection_model_rejects_bad_values_naming_the_parameter(kwargs, message):
     from gazefg.errors import ConfigError
     from gazefg.rig import DetectionModel
 
-    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+    with pytest.raises(ConfigError) as caught:
         DetectionModel(**kwargs)
+    assert str(caught.value) == message
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: Camera("c", 7.0, 2.5), "fov_rad: must be in (0, 6.28319] rad, got 7.0"),
+    (lambda: Camera("c", 1.0, 0.0), "range_m: must be in (0, 1000] m, got 0.0"),
+    (lambda: Rig(Rig.paper().cameras, dict(Rig.paper().modes), bearing_var=0.0),
+     "bearing_var: must be in [1e-10, 10] rad², got 0.0"),
+])
+def test_the_rigs_parts_check_their_bounds_naming_the_parameter(make, message):
+    """The bounds [rig] declares (the same types) hold for a rig built in Python too."""
+    from gazefg.errors import ConfigError
+
+    with pytest.raises(ConfigError) as caught:
+        make()
+    assert str(caught.value) == message
 
 
 def test_detection_probability_is_p_d_inside_the_cone_and_zero_outside():

@@ -1,4 +1,4 @@
-"""The loop's per-step pieces written on floats give the numbers of their numpy forms."""
+"""The loop's per-step pieces written on floats (gazefg/_fastpath.py) give the numbers of their numpy forms."""
 
 from __future__ import annotations
 

@@ -13,41 +13,45 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from ..config import StudyConfig, load_config
+from .._fastpath import entropies
+from ..config import StepCount, StudyConfig, load_config
 from ..errors import ConfigError
 from ..loop import Stepper, StepRecord
-from ..policy import ActivePolicy, Decision
+from ..policy import ActivePolicy, Decision, Samples, Weight
 from ..registry import did_you_mean
+from ..schema import Check, checked
 
 __all__ = ["GazeNavEnv", "REWARDS"]
 
 #: The reward options (see :class:`GazeNavEnv`).
 REWARDS = ("information", "visits", "expected")
 
+#: the ``reward`` option: one of :data:`REWARDS`
+Reward = Annotated[str, Check(rule=lambda v: None if v in REWARDS else
+                              f"unknown reward {v!r}{did_you_mean(v, REWARDS)}; allowed: {', '.join(REWARDS)}")]
+#: the pan travel that costs one ζ with continuous gaze, degrees
+TravelDeg = Annotated[float, Check(gt=0, le=360, unit="degrees")]
+#: ``render_mode``: None or "rgb_array"
+RenderMode = Annotated[str | None, Check(rule=lambda v: None if v == "rgb_array" else "must be None or 'rgb_array'")]
+
 _F32 = np.float32
 #: bound of the observation's boxes (m, m², m/s, rad/s): finite, far beyond any belief or control
 BOUND = 1e3
-_LOG_2PIE = math.log(2.0 * math.pi * math.e)
 
 
 def _entropies(covs: np.ndarray, landmarks: list[int]) -> np.ndarray:
-    """Entropy of the 2-D Gaussians ``covs[landmarks]`` (covs (N, 2, 2), m²), nats, on floats
-    (:func:`gazefg.models.gaussian_entropy`'s numbers; the env reads two a step)."""
-    out = []
-    blocks = covs.tolist()
-    for j in landmarks:
-        (a, b), (c, d) = blocks[j]
-        det = a * d - b * c
-        out.append(_LOG_2PIE + 0.5 * math.log(det) if det > 0.0 else math.nan)
-    return np.array(out)
+    """Entropy of the 2-D Gaussians ``covs[landmarks]`` (covs (N, 2, 2), m²), nats."""
+    blocks = covs.reshape(-1, 4).tolist()
+    return np.array(entropies(blocks[j] for j in landmarks))
 
 
+@checked
 class GazeNavEnv(gymnasium.Env):
     """The gaze of the robot's cameras, chosen once per step while the navigator drives.
 
@@ -112,10 +116,10 @@ class GazeNavEnv(gymnasium.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(self, config: str | Path | StudyConfig, scenario: str | None = None, estimator: str | None = None,
-                 world: str | None = None, steps: int | None = None, reward: str = "information",
-                 gamma: float = 0.7, xi: float = 0.3, zeta: float = 0.01, wear_per_deg: float = 0.0,
-                 samples: int = 10, travel_deg: float = 40.0, terminate_at_goal: bool = True,
-                 render_mode: str | None = None):
+                 world: str | None = None, steps: StepCount | None = None, reward: Reward = "information",
+                 gamma: Weight = 0.7, xi: Weight = 0.3, zeta: Weight = 0.01, wear_per_deg: Weight = 0.0,
+                 samples: Samples = 10, travel_deg: TravelDeg = 40.0, terminate_at_goal: bool = True,
+                 render_mode: RenderMode = None):
         self.config = config if isinstance(config, StudyConfig) else load_config(config)
         self.scenario = self.config.scenarios[0] if scenario is None else self.config.scenario(scenario)
         self.estimator = estimator or self.config.study.estimators[0]
@@ -125,20 +129,8 @@ class GazeNavEnv(gymnasium.Env):
             ESTIMATORS.cls(self.estimator)
         except ConfigError as exc:
             raise ConfigError(f"estimator: {exc.message}") from None
-        if reward not in REWARDS:
-            raise ConfigError(f"reward: unknown reward {reward!r}{did_you_mean(reward, REWARDS)}; "
-                              f"allowed: {', '.join(REWARDS)}")
-        if not (isinstance(travel_deg, (int, float)) and math.isfinite(travel_deg) and travel_deg > 0):
-            raise ConfigError(f"travel_deg: must be a finite number > 0, got {travel_deg!r}")
         self.travel_rad = math.radians(travel_deg)
-        for key, value in (("gamma", gamma), ("xi", xi), ("zeta", zeta), ("wear_per_deg", wear_per_deg)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ConfigError(f"{key}: must be a finite number >= 0, got {value!r}")
         self.steps = self.config.study.steps if steps is None else steps
-        if not (isinstance(self.steps, int) and self.steps >= 1):
-            raise ConfigError(f"steps: must be an integer >= 1, got {self.steps!r}")
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ConfigError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
         self.reward_kind = reward
         self.gamma, self.xi, self.zeta, self.wear_per_deg = float(gamma), float(xi), float(zeta), float(wear_per_deg)
         self.terminate_at_goal = bool(terminate_at_goal)

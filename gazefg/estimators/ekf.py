@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import math
 import weakref
 from collections.abc import Sequence
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from .._fastpath import entropies, predicted_landmarks, shallow_copy
 from ..belief import BeliefBase, as_prior, check_control_cov, check_landmarks, check_scored
 from ..errors import EstimatorError
 from ..models import (
@@ -34,9 +34,6 @@ __all__ = ["EkfBelief", "MAX_PENDING"]
 MAX_PENDING = 8
 
 
-_LOG_2PIE = math.log(2.0 * math.pi * math.e)  # ½·d·ln(2πe) for d = 2
-
-
 class _LandmarkFilter(ExtendedKalmanFilter):
     """filterpy's EKF with the model's nonlinear landmark transition (docs/model.md) as its state prediction.
 
@@ -46,13 +43,6 @@ class _LandmarkFilter(ExtendedKalmanFilter):
 
     def predict_x(self, u=0) -> None:
         self.x = u
-
-
-def _clone(kf: _LandmarkFilter) -> _LandmarkFilter:
-    """A shallow copy of a filter (what ``copy.copy`` does, without its protocol overhead)."""
-    twin = object.__new__(_LandmarkFilter)
-    twin.__dict__.update(kf.__dict__)
-    return twin
 
 
 class EkfBelief(BeliefBase):
@@ -98,7 +88,7 @@ class EkfBelief(BeliefBase):
     def _own(self) -> None:
         if len(self._sharers) > 1:
             self._sharers.discard(self)
-            self._filters = [_clone(kf) for kf in self._filters]
+            self._filters = [shallow_copy(kf) for kf in self._filters]
             self._sharers = weakref.WeakSet([self])
 
     def _settle(self) -> None:
@@ -163,16 +153,10 @@ class EkfBelief(BeliefBase):
         return np.array([kf.x for kf in self._filters]), np.array([kf.P for kf in self._filters])
 
     def entropy(self) -> float:
-        """The sum of the landmarks' entropies, O(N): ½·ln((2πe)²·det P) per landmark, on floats (the
-        loop reads it every step; numpy's slogdet on N small blocks cost ~40 µs); a block of
-        determinant <= 0 gives NaN, as there."""
+        """The sum of the landmarks' entropies ½·ln((2πe)²·det P), O(N); NaN if a block's
+        determinant is <= 0."""
         self._settle()
-        total = 0.0
-        for kf in self._filters:
-            (a, b), (c, d) = kf.P.tolist()
-            det = a * d - b * c
-            total += _LOG_2PIE + 0.5 * math.log(det) if det > 0.0 else math.nan
-        return total
+        return sum(entropies(kf.P.ravel().tolist() for kf in self._filters))
 
     # --- what-ifs --------------------------------------------------------------------------------
     def moments(self, landmarks: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -180,30 +164,14 @@ class EkfBelief(BeliefBase):
         without touching the filters: per prediction ``x⁺ = f(x, û)``, ``P⁺ = F_s P F_sᵀ + F_u Q F_uᵀ``.
         O(L) for each pending prediction.
 
-        The pending predictions are written out on floats for each landmark alone — the equations of
-        ``models.transition`` and ``transition_jacobians`` that :meth:`_settle` hands to filterpy:
-        the policy reads two landmarks per decision, on which numpy's batched 2 × 2 algebra would spend
-        more in call overhead than in arithmetic (``tests/test_ekf.py`` holds the two equal).
+        The landmarks read are predicted alone (:func:`gazefg._fastpath.predicted_landmarks`, the
+        equations of ``models.transition`` and ``transition_jacobians`` that :meth:`_settle` hands to
+        filterpy): the policy reads two landmarks per decision.
         """
         states = [(*kf.x.tolist(), *kf.P.ravel().tolist()) for kf in (self._filters[j] for j in landmarks)]
         for v, omega, dt in self._pending:
-            dx, dy, dth = displacement(v, omega, dt)
-            c, s = math.cos(dth), math.sin(dth)  # F_s = R(−Δθ) = [[c, s], [−s, c]]
-            (q00, q01), (q10, q11) = effective_control_cov(v, omega, self.control_cov).tolist()
-            u0, u1 = -dt * c, dt * s  # F_u's v column; its ω column is dt·(y′, −x′)
-            moved = []
-            for x, y, a, b, b_, d in states:
-                mx, my = c * x + s * y - dx, -s * x + c * y - dy
-                w0, w1 = dt * my, -dt * mx
-                r00, r01, r10, r11 = c * a + s * b_, c * b + s * d, -s * a + c * b_, -s * b + c * d  # F_s P
-                t00, t01 = u0 * q00 + w0 * q10, u0 * q01 + w0 * q11  # F_u Q
-                t10, t11 = u1 * q00 + w1 * q10, u1 * q01 + w1 * q11
-                moved.append((mx, my,
-                              (r00 * c + r01 * s) + (t00 * u0 + t01 * w0),
-                              (-r00 * s + r01 * c) + (t00 * u1 + t01 * w1),
-                              (r10 * c + r11 * s) + (t10 * u0 + t11 * w0),
-                              (-r10 * s + r11 * c) + (t10 * u1 + t11 * w1)))
-            states = moved
+            states = predicted_landmarks(states, *displacement(v, omega, dt), dt,
+                                         effective_control_cov(v, omega, self.control_cov).tolist())
         out = np.array(states).reshape(-1, 6)
         return out[:, :2].copy(), out[:, 2:].reshape(-1, 2, 2)
 
@@ -230,7 +198,6 @@ class EkfBelief(BeliefBase):
         # Both keep the filter objects until one writes while the other lives: _own() clones them
         # then. filterpy rebinds x, P and its bookkeeping arrays on every predict/update and never
         # writes into them, so shallow clones of the filters are independent (tests/test_ekf.py).
-        new = object.__new__(type(self))  # copy.copy's protocol costs more than the decision's arithmetic
-        new.__dict__.update(self.__dict__)
+        new = shallow_copy(self)
         self._sharers.add(new)
         return new

@@ -22,7 +22,6 @@ needs only a few numbers per observation set and one quadratic form per draw
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -30,10 +29,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._fastpath import bearing_linearisations, cholesky, draw_kl, index_grids, kl_tables
 from ..errors import EstimatorError
 from ..models import BEARING_FLOOR_M2, wrap_angle
 from ..rig import Rig
-from .gaussian import bearing_update_kl, cholesky, stereo_update_kl
 
 __all__ = ["HypotheticalObservations", "hypothetical_observations", "draw_positions", "landmark_kl_samples",
            "landmark_information_gains"]
@@ -193,18 +192,6 @@ def _normal(rng: np.random.Generator, shape: tuple[int, ...], shared: bool) -> n
     return np.repeat(one, shape[2], axis=2)
 
 
-@lru_cache(maxsize=64)
-def _grid(L: int, K: int, M: int, V: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Each draw's landmark l, its mode's shift 4π·m and its table offset l·V, each (L, K, M):
-    per-landmark and per-mode values are gathered or added onto the draws with these, because
-    numpy's broadcasting costs three times a plain elementwise operation on arrays this small."""
-    lane, _, mode = np.indices((L, K, M), dtype=np.intp)
-    grids = (lane, _MODE_SHIFT * mode, V * lane)
-    for a in grids:
-        a.setflags(write=False)
-    return grids
-
-
 def hypothetical_observations(
     rig: Rig, means: np.ndarray, draws: np.ndarray, rng: np.random.Generator
 ) -> HypotheticalObservations:
@@ -223,7 +210,7 @@ def hypothetical_observations(
     L, K, M, _ = draws.shape
     const = _constants(rig)
     U = len(const.origins)
-    lane, shift, _ = _grid(L, K, M, len(const.pairs_of))
+    lane, shift, _ = index_grids(L, K, M, len(const.pairs_of), _MODE_SHIFT)
     xy = draws.transpose(3, 0, 1, 2).copy()  # (2, L, K, M)
     x, y = xy[0], xy[1]
     if const.breaks is not None:
@@ -235,16 +222,8 @@ def hypothetical_observations(
     else:
         column = const.column_by_code[rig.visible_per_mode(draws) @ const.powers]  # (L, K, M)
 
-    # Bearings: H = [−dy, dx]/‖d‖² at the mean and the predicted bearing (models.bearing_jacobian and
-    # models.bearing), per landmark and camera position on floats: a handful, see .gaussian.
-    jacobian_rows, predicted_rows = [], []
-    origins = const.origins.tolist()
-    for mx, my in means.tolist():
-        for ox, oy in origins:
-            dx, dy = mx - ox, my - oy
-            d2 = max(dx * dx + dy * dy, BEARING_FLOOR_M2)  # NaN stays NaN
-            jacobian_rows.append((-dy / d2, dx / d2))
-            predicted_rows.append(math.atan2(dy, dx))
+    # Bearings: models.bearing_jacobian and models.bearing at the mean, per landmark and camera position
+    jacobian_rows, predicted_rows = bearing_linearisations(means.tolist(), const.origins.tolist(), BEARING_FLOOR_M2)
     jacobian = np.array(jacobian_rows).reshape(L, U, 2)
     predicted = np.array(predicted_rows).reshape(L, U)
     noise = _normal(rng, (L, K, M), rig.shared_draws)
@@ -282,34 +261,10 @@ def hypothetical_observations(
 def _kl_tables(covs: np.ndarray, hyp: HypotheticalObservations, rig: Rig) -> np.ndarray:
     """c, q, E₀₀, E₀₁ + E₁₀, E₁₁ of every (landmark l, observation set v) at index l·V + v, shape
     (5, L·V), V = 1 + U + S the observation sets (:class:`HypotheticalObservations`); set 0 (nothing
-    seen) is zero. Per landmark on floats (see :mod:`.gaussian`)."""
+    seen) is zero."""
     U = hyp.bearing_jacobian.shape[1]
-    noise_cov, var = rig.stereo_cov.tolist(), hyp.bearing_var
-    counts = hyp.pairs[1 + U :].tolist()
-    c: list[float] = []
-    q: list[float] = []
-    e00: list[float] = []
-    e01: list[float] = []
-    e11: list[float] = []
-    none = [0.0] * (1 + U)  # no quadratic form in ξ: nothing seen, or a bearing
-    for cov, jacobians in zip(covs.tolist(), hyp.bearing_jacobian.tolist()):
-        c.append(0.0)
-        q.append(0.0)
-        for h in jacobians:
-            c_v, q_v = bearing_update_kl(cov, h, var)
-            c.append(c_v)
-            q.append(q_v)
-        e00 += none
-        e01 += none
-        e11 += none
-        for n in counts:
-            c_v, ((a, b), (b_, d)) = stereo_update_kl(cov, noise_cov, n)
-            c.append(c_v)
-            q.append(0.0)
-            e00.append(a)
-            e01.append(b + b_)
-            e11.append(d)
-    return np.array((c, q, e00, e01, e11))
+    return np.array(kl_tables(covs.tolist(), hyp.bearing_jacobian.tolist(), hyp.bearing_var, rig.stereo_cov.tolist(),
+                              hyp.pairs[1 + U :].tolist()))
 
 
 def landmark_kl_samples(
@@ -318,8 +273,8 @@ def landmark_kl_samples(
     """Per-draw KL(posterior ‖ prior) of independent 2-D landmark beliefs, for every mode.
 
     Each draw's KL is ``c + q·ι²`` if it yields a bearing with innovation ι, ``c + ξᵀEξ`` if it
-    yields stereo points summing to ξ, and 0 if nothing (:func:`~gazefg.reward.gaussian.bearing_update_kl`,
-    :func:`~gazefg.reward.gaussian.stereo_update_kl`): a few numbers per (landmark, observation set),
+    yields stereo points summing to ξ, and 0 if nothing (:func:`~gazefg._fastpath.bearing_update_kl`,
+    :func:`~gazefg._fastpath.stereo_update_kl`): a few numbers per (landmark, observation set),
     then a quadratic form per draw.
 
     Args:
@@ -341,21 +296,9 @@ def landmark_kl_samples(
     draws = draw_positions(means, covs, M, samples, rng, rig.shared_draws)
     hyp = hypothetical_observations(rig, means, draws, rng)
     # Read at each draw's flat index l·V + column: one gather per table, contiguous results.
-    at = hyp.column + _grid(L, samples, M, len(hyp.pairs))[2]
+    at = hyp.column + index_grids(L, samples, M, len(hyp.pairs), _MODE_SHIFT)[2]
     c, q, e00, e01, e11 = _kl_tables(covs, hyp, rig).take(at, axis=1)
-    sx, sy = hyp.stereo_sum[0], hyp.stereo_sum[1]
-    e00 *= sx
-    e01 *= sy
-    e00 += e01
-    e00 *= sx  # E₀₀ξx² + (E₀₁ + E₁₀)ξxξy
-    e11 *= sy
-    e11 *= sy
-    e00 += e11
-    q *= hyp.innovation
-    q *= hyp.innovation
-    e00 += q
-    e00 += c
-    return e00
+    return draw_kl(c, q, e00, e01, e11, hyp.innovation, hyp.stereo_sum[0], hyp.stereo_sum[1])
 
 
 def landmark_information_gains(

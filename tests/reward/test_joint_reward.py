@@ -26,7 +26,7 @@ def _correlated(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _all_seeing_rig() -> Rig:
     """Three cameras that see everything, everywhere: every draw gives three stereo pairs."""
-    cams = tuple(Camera(name, 2 * np.pi, 1e6) for name in ("left", "middle", "right"))
+    cams = tuple(Camera(name, 2 * np.pi, 1000.0) for name in ("left", "middle", "right"))
     return Rig(cams, {"a": (0.0, 0.0, 0.0), "b": (0.5, 0.0, -0.5)})
 
 
