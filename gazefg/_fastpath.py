@@ -18,7 +18,9 @@ rounding unless said otherwise):
 ``stereo_update``, ``bearing_update``
     filterpy's ``ExtendedKalmanFilter.update`` (Joseph form) with ``models.stereo`` /
     ``models.bearing`` and their Jacobians, the bearing's residual ``models.angle_residual`` —
-    ``tests/test_fastpath.py::test_updates_are_filterpys`` (1e-12).
+    ``tests/test_fastpath.py::test_updates_are_filterpys`` (1e-12); a whole episode against one
+    filterpy EKF per landmark (``gazefg.testing.LandmarkFilters``):
+    ``tests/test_ekf.py::test_an_episode_equals_one_filterpy_ekf_per_landmark`` (1e-10).
 ``entropies``
     ``models.gaussian_entropy`` of 2 × 2 blocks —
     ``tests/test_step_floats.py::test_the_ekf_entropy_on_floats_is_gaussian_entropy``.

@@ -16,7 +16,7 @@ from typing import Annotated
 
 import numpy as np
 
-from ._fastpath import shallow_copy
+from ._fastpath import all_finite, shallow_copy
 from .errors import ConfigError
 from .models import MIN_VARIANCE, bearing, wrap_angle
 from .registry import did_you_mean
@@ -443,7 +443,7 @@ class Look:
 
     def __post_init__(self) -> None:
         gaze = np.array(self.gaze, dtype=float).reshape(-1)
-        if gaze.shape != (len(self.rig.cameras),) or not np.all(np.isfinite(gaze)):
+        if gaze.shape != (len(self.rig.cameras),) or not all_finite(gaze.tolist()):  # every step: on floats
             raise ConfigError(f"a look needs one finite gaze angle per camera ({len(self.rig.cameras)}), "
                               f"got {np.asarray(self.gaze).tolist()}")
         gaze.setflags(write=False)

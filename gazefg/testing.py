@@ -3,8 +3,10 @@
 ``check_estimator`` and ``check_world`` are what a new part must pass (scikit-learn's
 ``check_estimator``, Gymnasium's ``check_env``); the test suite runs them over every registered name.
 ``reference_kl_samples`` is the readable loop — one filterpy EKF per hypothetical update — that the
-vectorised reward is tested against and benchmarked against; ``DenseSlamFilter`` is filterpy's own
-dense EKF over the whole joint state, the reference of the joint estimators' structured algebra.
+vectorised reward is tested against and benchmarked against; ``LandmarkFilters`` is filterpy's own
+EKF per landmark, the reference of the paper's estimator (which runs the same equations on floats);
+``DenseSlamFilter`` is filterpy's own dense EKF over the whole joint state, the reference of the
+joint estimators' structured algebra.
 """
 
 from __future__ import annotations
@@ -18,13 +20,24 @@ from filterpy.kalman import ExtendedKalmanFilter
 from .belief import Belief
 from .errors import ConfigError, EstimatorError
 from .estimators.joint import robot_frame_jacobian
-from .models import angle_residual, bearing, bearing_jacobian, effective_control_cov, pose_step
+from .models import (
+    angle_residual,
+    bearing,
+    bearing_jacobian,
+    effective_control_cov,
+    pose_step,
+    stereo,
+    stereo_jacobian,
+    transition,
+    transition_jacobians,
+)
 from .policy import Policy
 from .rig import Look, Rig
 from .types import Control, Observation
 from .world import Truth, World
 
-__all__ = ["reference_kl_samples", "DenseSlamFilter", "check_estimator", "check_policy", "check_world"]
+__all__ = ["reference_kl_samples", "DenseSlamFilter", "LandmarkFilters", "check_estimator", "check_policy",
+           "check_world"]
 
 
 def _kl(mean_q, cov_q, mean_p, cov_p) -> float:
@@ -117,6 +130,55 @@ class DenseSlamFilter(ExtendedKalmanFilter):
             H = bearing_jacobian(r[0], obs.origin) @ jac
             hx = np.atleast_1d(bearing(r[0], obs.origin))
             self.update(obs.value, lambda x: H, lambda x: hx, R=obs.noise, residual=angle_residual)
+
+
+class _PredictedFilter(ExtendedKalmanFilter):
+    """filterpy's EKF whose state prediction is the model's nonlinear transition: ``predict(u)``
+    takes ``u = f(x, û)``; ``F`` and ``Q`` are set for the step beforehand."""
+
+    def predict_x(self, u=0) -> None:
+        self.x = u
+
+
+class LandmarkFilters:
+    """The paper's estimator as filterpy runs it: one ``ExtendedKalmanFilter`` per landmark, robot
+    frame, predicted with ``models.transition`` and its Jacobians (``F = F_s``, ``Q = F_u Q_c F_uᵀ``)
+    and updated with filterpy's own ``update`` (the stereo model, or the bearing with its wrapped
+    residual). The reference :class:`gazefg.estimators.ekf.EkfBelief` must equal.
+
+    Args:
+        prior_means: (N, 2), m; prior_covs: (N, 2, 2), m²; control_cov: Q_c (2, 2).
+    """
+
+    def __init__(self, prior_means: np.ndarray, prior_covs: np.ndarray, control_cov: np.ndarray):
+        self.control_cov = np.asarray(control_cov, dtype=float)
+        self.filters = []
+        for m, c in zip(np.asarray(prior_means, dtype=float), np.asarray(prior_covs, dtype=float)):
+            kf = _PredictedFilter(dim_x=2, dim_z=2)
+            kf.x, kf.P = m.copy(), c.copy()  # 1-D x keeps filterpy's residuals 1-D
+            self.filters.append(kf)
+
+    def predict(self, control: Control, dt: float) -> None:
+        means = np.array([kf.x for kf in self.filters])
+        moved = transition(means, control.v, control.omega, dt)
+        F_s, F_u = transition_jacobians(means, control.v, control.omega, dt, moved)
+        Q = F_u @ effective_control_cov(control.v, control.omega, self.control_cov) @ F_u.swapaxes(-1, -2)
+        for kf, x_next, q in zip(self.filters, moved, Q):
+            kf.F, kf.Q = F_s, q
+            kf.predict(u=x_next)
+
+    def update(self, observations: list[Observation]) -> None:
+        for obs in observations:
+            kf = self.filters[obs.landmark]
+            if obs.kind == "stereo":
+                kf.update(obs.value, stereo_jacobian, stereo, R=obs.noise)
+            else:
+                o = obs.origin
+                kf.update(obs.value, lambda x, o=o: bearing_jacobian(x, o), lambda x, o=o: np.atleast_1d(bearing(x, o)),
+                          R=obs.noise, residual=angle_residual)
+
+    def landmarks(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([kf.x for kf in self.filters]), np.array([kf.P for kf in self.filters])
 
 
 def _fail(what: str, detail: str) -> None:

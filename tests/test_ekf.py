@@ -5,7 +5,8 @@ import pytest
 
 from gazefg import Control, Observation, make_estimator
 from gazefg.errors import ConfigError, EstimatorError
-from gazefg.models import transition, transition_jacobians
+from gazefg.models import bearing, gaussian_entropy, transition, transition_jacobians
+from gazefg.testing import LandmarkFilters
 
 Q = np.diag([0.01, 0.02])
 MEANS = np.array([[2.0, 0.2], [-1.0, 1.0]])
@@ -65,8 +66,7 @@ def test_copy_is_independent_and_empty_update_is_a_no_op():
 @pytest.mark.parametrize("control_cov", [Q, np.array([[0.01, 0.004], [0.004, 0.02]])], ids=["diagonal", "correlated"])
 def test_what_if_moments_equal_filterpys_prediction(control, dt, control_cov):
     """The policy scores modes on a copy just predicted: the predicted moments it reads for a few
-    landmarks (written out on floats) equal what filterpy's predict gives once the prediction is
-    applied with the models' vectorised transition and Jacobians."""
+    landmarks equal the prediction applied to every landmark, and the original does not move."""
     b = make_estimator("ekf", MEANS, COVS, control_cov=control_cov)
     b.update([Observation(0, "stereo", np.array([2.1, 0.1]), np.eye(2) * 0.01, (0, 1))])
     before = b.landmarks()
@@ -104,11 +104,6 @@ def test_copies_share_nothing_observable():
     assert not np.allclose(c.landmarks()[0][0], d.landmarks()[0][0])
     b.predict(Control(0.1, 0.0), 1.0)
     np.testing.assert_allclose(c.landmarks()[0][1], MEANS[1])  # c never predicted
-    # the filters handed out are the belief's own: writing into them changes no copy
-    f = ekf()
-    g = f.copy()
-    f.filters[0].x = np.array([9.0, 9.0])
-    np.testing.assert_array_equal(g.landmarks()[0], MEANS)
 
 
 def test_stopped_robot_keeps_its_belief():
@@ -135,3 +130,33 @@ def test_bad_priors_and_observations_are_clear_errors():
         make_estimator("ekf", MEANS, COVS, contrl_cov=Q)
     with pytest.raises(ConfigError, match="unknown estimator 'EKF'.*did you mean 'ekf'"):
         make_estimator("EKF", MEANS, COVS)
+
+
+def test_an_episode_equals_one_filterpy_ekf_per_landmark(rng):
+    """150 steps of predictions and stereo and bearing updates (from the origin and from offset
+    cameras, several a step) leave the belief where filterpy's own EKF per landmark
+    (gazefg.testing.LandmarkFilters) is, to 1e-10; the entropy follows."""
+    W = np.array([[0.01, 0.002], [0.002, 0.02]])
+    means = rng.uniform(-3, 3, (4, 2))
+    covs = np.array([np.diag(rng.uniform(0.05, 0.5, 2)) for _ in range(4)])
+    belief = make_estimator("ekf", means, covs, control_cov=Q)
+    reference = LandmarkFilters(means, covs, Q)
+    truth = means + rng.normal(scale=0.3, size=(4, 2))
+    for _ in range(150):
+        control = Control(rng.uniform(0.0, 0.3), rng.uniform(-0.6, 0.6))
+        belief.predict(control, 1.0)
+        reference.predict(control, 1.0)
+        truth = transition(truth, control.v, control.omega, 1.0)
+        observations = []
+        for j in rng.choice(4, size=rng.integers(0, 4), replace=False).tolist():
+            if rng.random() < 0.5:
+                observations.append(Observation(j, "stereo", truth[j] + rng.normal(scale=0.1, size=2), W, (0, 1)))
+            else:
+                origin = rng.choice([0.0, 0.15]) * np.array([0.0, 1.0])
+                measured = bearing(truth[j], origin) + rng.normal(scale=0.2)
+                observations.append(Observation(j, "bearing", np.array([measured]), np.array([[0.05]]), (0,), origin))
+        belief.update(observations)
+        reference.update(observations)
+        for got, want in zip(belief.landmarks(), reference.landmarks()):
+            np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+    assert belief.entropy() == pytest.approx(float(np.sum(gaussian_entropy(reference.landmarks()[1]))), rel=1e-10)

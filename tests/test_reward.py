@@ -265,7 +265,7 @@ def test_the_reward_names_the_beliefs_landmark_and_checks_its_arguments(rig):
 
     means = np.array([[2.0, 0.0], [3.0, 1.0], [3.0, 3.0], [1.5, 4.5]])
     belief = make_estimator("ekf", means, np.eye(2)[None].repeat(4, axis=0) * 0.3)
-    belief.filters[3].x = np.array([np.nan, 4.5])
+    belief._states[3] = (np.nan, 4.5, *belief._states[3][2:])  # a belief gone bad (no public way there)
     with np.errstate(invalid="ignore"), pytest.raises(EstimatorError, match=r"landmark 4 is not finite"):
         belief.information_gains([2, 3], rig, 10, np.random.default_rng(0))
     with pytest.raises(ValueError, match=r"means \(L, 2\) and covariances \(L, 2, 2\)"):

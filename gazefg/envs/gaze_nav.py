@@ -259,7 +259,7 @@ class GazeNavEnv(gymnasium.Env):
                      gaze: np.ndarray) -> float:
         """ζ·[switched] — with continuous gaze ζ per ``travel_deg`` of pan travel — plus the wear
         (the first decision of an episode pays no switch, as the paper's g)."""
-        travel = float(np.abs(gaze - previous).sum())
+        travel = float(np.abs(gaze - previous).sum()) if self.continuous or self.wear_per_deg else 0.0
         cost = self.wear_per_deg * math.degrees(travel)
         if self.stepper.t == 0 or (self._scorer is not None and not self.continuous):
             return cost  # the expected reward of the modes has its switching cost inside

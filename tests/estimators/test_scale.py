@@ -11,7 +11,6 @@ import pytest
 from gtsam.symbol_shorthand import L, X
 
 from gazefg import Rig
-from gazefg.estimators import ekf as ekf_module
 from gazefg.estimators import joint as joint_module
 from gazefg.estimators import make_estimator
 from gazefg.estimators import smoother as smoother_module
@@ -230,30 +229,25 @@ def test_smoother_copy_never_needs_the_graph(lag, monkeypatch):
 
 
 @pytest.mark.parametrize("pending", [1, 2, 3])
-def test_ekf_what_if_reads_only_the_scored_landmarks(pending, monkeypatch):
+def test_ekf_what_if_reads_only_the_scored_landmarks(pending):
     """On a copy predicted once or more, the decision reads the scored landmarks' predicted moments
-    (equal to filterpy's, applied later) and touches no filter of the live belief; after the copy
-    is gone the live belief's update clones nothing."""
+    (equal to the prediction applied to every landmark later) without predicting the others, and the
+    live belief's states are never touched."""
     rng = np.random.default_rng(4)
     belief = make_estimator("ekf", *_random_prior(rng, 30), control_cov=Q)
     belief.update([Observation(0, "stereo", np.array([1.0, 0.5]), W, (0, 1))])
-    filters = list(belief._filters)
+    states = belief._states
+    kept = list(states)
     twin = belief.copy()
     for k in range(pending):
         twin.predict(Control(0.1 + 0.05 * k, -0.2), 1.0)
-    calls = []
-    monkeypatch.setattr(ekf_module._LandmarkFilter, "predict", lambda self, u=0: calls.append(u))
     twin.information_gains([3, 7], Rig.paper(), 10, np.random.default_rng(1))
     m, c = twin.moments([7, 3])
-    assert not calls  # no filter was predicted
-    assert all(a is b for a, b in zip(belief._filters, filters))
-    monkeypatch.undo()
+    assert twin._states is states and len(twin._pending) == pending  # no landmark was predicted
     settled = twin.landmarks()
     np.testing.assert_allclose(m, settled[0][[7, 3]], rtol=1e-14, atol=1e-15)
     np.testing.assert_allclose(c, settled[1][[7, 3]], rtol=1e-14, atol=1e-15)
-    del twin
-    belief.update([Observation(1, "stereo", np.array([1.0, 0.5]), W, (0, 1))])
-    assert all(a is b for a, b in zip(belief._filters, filters))  # updated in place, not cloned
+    assert belief._states is states and states == kept  # the live belief's states, unchanged
 
 
 def test_cone_distance_is_zero_exactly_where_the_rig_sees():
