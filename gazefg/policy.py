@@ -31,6 +31,11 @@ Samples = Annotated[int, Check(ge=1, le=MAX_SAMPLES)]
 Weight = Annotated[float, Check(ge=0, le=1000)]
 
 
+#: what a policy that computes no scores records: an empty, read-only array, shared
+_NOTHING = np.full(0, np.nan)
+_NOTHING.setflags(write=False)
+
+
 @dataclass(frozen=True, eq=False)
 class Decision:
     """A chosen gaze and what the choice was based on (NaN where a policy computes nothing).
@@ -46,9 +51,9 @@ class Decision:
     """
 
     mode: str | None
-    scores: np.ndarray = field(default_factory=lambda: np.full(0, np.nan))
-    gain_current: np.ndarray = field(default_factory=lambda: np.full(0, np.nan))
-    gain_next: np.ndarray = field(default_factory=lambda: np.full(0, np.nan))
+    scores: np.ndarray = field(default_factory=lambda: _NOTHING)
+    gain_current: np.ndarray = field(default_factory=lambda: _NOTHING)
+    gain_next: np.ndarray = field(default_factory=lambda: _NOTHING)
     switch_cost: float = 0.0
     gaze: np.ndarray | None = None
 

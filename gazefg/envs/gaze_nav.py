@@ -45,10 +45,10 @@ _F32 = np.float32
 BOUND = 1e3
 
 
-def _entropies(covs: np.ndarray, landmarks: list[int]) -> np.ndarray:
+def _entropies(covs: np.ndarray, landmarks: list[int]) -> list[float]:
     """Entropy of the 2-D Gaussians ``covs[landmarks]`` (covs (N, 2, 2), m²), nats."""
     blocks = covs.reshape(-1, 4).tolist()
-    return np.array(entropies(blocks[j] for j in landmarks))
+    return entropies(blocks[j] for j in landmarks)
 
 
 @checked
@@ -210,8 +210,9 @@ class GazeNavEnv(gymnasium.Env):
             before = _entropies(stepper.belief.landmarks()[1], scored)
         stepper.sense()
         if self.reward_kind == "information":
-            gained = before - _entropies(stepper.landmarks()[1], scored)
-            reward += self.gamma * gained[0] + (self.xi * gained[1] if len(gained) > 1 else 0.0)
+            after = _entropies(stepper.landmarks()[1], scored)
+            reward += (self.gamma * (before[0] - after[0])
+                       + (self.xi * (before[1] - after[1]) if len(scored) > 1 else 0.0))
         elif self.reward_kind == "visits":
             visited = self.world.truth().visited
             reward += float(np.count_nonzero(visited & ~self._previous_visited))
