@@ -14,7 +14,7 @@ import numpy as np
 from .belief import Belief
 from .navigation import Navigator
 from .registry import Registry
-from .reward import RewardWeights, total_reward
+from .reward import RewardWeights, reward_targets, total_reward
 from .rig import Rig
 from .schema import Check, checked
 from .types import Control
@@ -91,21 +91,23 @@ class ActivePolicy(_PolicyBase):
     """The paper's myopic planner: ``argmax_a γ·I(L_i; Z|a) + ξ·I(L_{i+1}; Z|a) − ζ·[a ≠ a_prev]``.
 
     Scored on a copy of the belief predicted with the control about to be applied; the live belief
-    is untouched. Ties go to the earliest mode in the rig's order.
+    is untouched. Ties go to the earliest mode in the rig's order. With ``beyond`` > 0 (not the
+    paper) the landmarks after the next one are scored too, each with weight β.
 
     Args:
         rig: cameras and modes.
         dt: step length, s.
         samples: K, Monte-Carlo draws per landmark and decision.
         gamma, xi, zeta: reward weights γ, ξ and switching cost ζ (nats).
+        beyond: β, the weight of each landmark after the next (0: the paper, which scores two).
     """
 
     def __init__(self, rig: Rig, dt: float = 1.0, samples: Samples = 10, gamma: Weight = 0.7,
-                 xi: Weight = 0.3, zeta: Weight = 0.01):
+                 xi: Weight = 0.3, zeta: Weight = 0.01, beyond: Weight = 0.0):
         super().__init__(rig)
         self.dt = float(dt)
         self.samples = int(samples)
-        self.weights = RewardWeights(gamma, xi, zeta)
+        self.weights = RewardWeights(gamma, xi, zeta, beyond)
         # row i: which modes differ from mode i (1.0) or not (0.0); the last row (no previous mode): none
         m = len(rig.mode_names)
         self._changed = np.vstack((1.0 - np.eye(m), np.zeros(m)))
@@ -114,12 +116,13 @@ class ActivePolicy(_PolicyBase):
         n_landmarks = belief.n_landmarks  # the live belief's: asking the copy could settle its prediction
         predicted = belief.copy()
         predicted.predict(control, self.dt)
-        targets = [current] if current + 1 >= n_landmarks else [current, current + 1]
+        targets = reward_targets(current, n_landmarks, self.weights)
         gains = predicted.information_gains(targets, self.rig, self.samples, self.rng)
-        gain_next = gains[1] if len(targets) == 2 else np.zeros(len(self.rig.mode_names))
+        gain_next = gains[1] if len(targets) >= 2 else np.zeros(len(self.rig.mode_names))
+        gain_beyond = gains[2:].sum(axis=0) if len(targets) > 2 else None
         names = self.rig.mode_names
         changed = self._changed[names.index(self.previous)] if self.previous is not None else self._changed[-1]
-        scores = total_reward(gains[0], gain_next, changed, self.weights)
+        scores = total_reward(gains[0], gain_next, changed, self.weights, gain_beyond)
         best = int(scores.argmax())  # the first maximum: ties go to the earliest mode
         return self._decided(
             Decision(names[best], scores, gains[0], gain_next, self.weights.zeta * float(changed[best]))

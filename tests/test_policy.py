@@ -88,6 +88,8 @@ def test_bad_policy_parameters(rig):
         ActivePolicy(rig, gamma=-0.1)
     with pytest.raises(ConfigError, match=r"^xi: must be finite, got nan$"):
         ActivePolicy(rig, xi=float("nan"))
+    with pytest.raises(ConfigError, match=r"^beyond: must be in \[0, 1000\], got -1$"):
+        ActivePolicy(rig, beyond=-1)
     with pytest.raises(ConfigError, match="unknown mode 'z'"):
         make_policy("fixed", rig, mode="z")
     with pytest.raises(ConfigError, match="unknown policy 'activ'.*did you mean 'active'"):
@@ -105,3 +107,25 @@ def test_modes_are_scored_on_the_belief_predicted_with_the_coming_control(rig):
     np.testing.assert_array_equal(still.gain_current, 0.0)
     assert turning.gain_current[rig.mode_index("d")] > 0.3
     assert np.rad2deg(rig.gaze(turning.mode)[0]) == pytest.approx(40)
+
+
+def test_the_landmarks_beyond_the_next_are_scored_with_their_weight(rig):
+    """With ``beyond`` = β each landmark after the next adds β·I_k: the scores equal the weighted sum of
+    the belief's own gains for all four landmarks, drawn with the same random numbers; a landmark far
+    left that only β scores turns the choice to a left camera, and β = 0 is the paper's decision."""
+    b = belief_at((2.0, 0.0), (4.0, 0.0), polar(1.5, 50), (6.0, 0.0))
+    gamma, xi, zeta, beta = 0.5, 0.5, 0.05, 2.0
+    policy = make_policy("active", rig, samples=30, gamma=gamma, xi=xi, zeta=zeta, beyond=beta)
+    policy.reset(np.random.default_rng(3))
+    decision = policy.choose(b, Control(0.0, 0.0), 0)
+    gains = b.information_gains([0, 1, 2, 3], rig, 30, np.random.default_rng(3))
+    np.testing.assert_allclose(decision.scores, gamma * gains[0] + xi * gains[1] + beta * (gains[2] + gains[3]))
+    assert gains[2].max() > 0.1  # the third landmark can be seen, by a left camera
+    assert np.rad2deg(rig.gaze(decision.mode)[0]) == pytest.approx(40)
+
+    paper = make_policy("active", rig, samples=30, gamma=gamma, xi=xi, zeta=zeta)
+    paper.reset(np.random.default_rng(3))
+    two = paper.choose(b, Control(0.0, 0.0), 0)
+    pair = b.information_gains([0, 1], rig, 30, np.random.default_rng(3))
+    np.testing.assert_array_equal(two.scores, gamma * pair[0] + xi * pair[1])
+    assert np.rad2deg(rig.gaze(two.mode)[0]) != pytest.approx(40)
