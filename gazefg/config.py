@@ -138,13 +138,22 @@ class RigConfig:
 
 @dataclass(frozen=True)
 class MotionConfig:
-    """``[motion]``: control noise Q = diag(σv², σω²) of the executed control, (m/s)² and (rad/s)²."""
+    """``[motion]``: control noise Q = diag(σv², σω²) of the executed control, (m/s)² and (rad/s)²;
+    ``odometry_var``, if set, the process noise the estimators predict with instead of Q (for a world
+    whose odometry measures the executed motion, as the bullet world's wheel encoders do, the
+    odometry's own error; unset: Q, right where the odometry is the command, as in the paper)."""
 
     control_var: Variances = field(default_factory=lambda: [0.01, 0.01])
+    odometry_var: Variances | None = None
 
     @property
     def control_cov(self) -> np.ndarray:
         return np.diag(self.control_var)
+
+    @property
+    def odometry_cov(self) -> np.ndarray:
+        """The estimators' process noise, (2, 2): ``odometry_var``, or Q where it is not set."""
+        return self.control_cov if self.odometry_var is None else np.diag(self.odometry_var)
 
 
 @dataclass(frozen=True)
@@ -167,7 +176,7 @@ class StudySection:
 #: where the config sets what the caller passes a part (the registries' ``context`` names; see
 #: ``StudyConfig.make_belief``, ``make_policy`` and ``make_world``)
 CONTEXT_SOURCES = {
-    "control_cov": "[motion] control_var",
+    "control_cov": "[motion] control_var (an estimator: odometry_var where set)",
     "dt": "[study] dt",
     "rig": "[rig]",
     "scenario": "[study] scenarios",
@@ -207,7 +216,8 @@ class StudyConfig:
     @property
     def settings(self) -> PartSettings:
         """What every part is built from: step length, control noise, the navigator's settings."""
-        return PartSettings(self.path, self.study.dt, self.motion.control_cov, self.navigation, "navigation")
+        return PartSettings(self.path, self.study.dt, self.motion.control_cov, self.navigation, "navigation",
+                            self.motion.odometry_cov)
 
     def choice(self, table: str, name: str) -> Choice:
         """The part ``name`` of ``table`` (``"estimators"``, ``"policies"``, ``"worlds"``) with its parameters."""

@@ -53,6 +53,7 @@ class PartSettings:
         control_cov: Q, covariance of the executed (v, ω) around the commanded one, (2, 2).
         navigation: the navigator's settings.
         navigation_at: the key of the navigator's table in the file.
+        odometry_cov: the process noise the estimator predicts with, (2, 2); None: ``control_cov``.
     """
 
     file: str
@@ -60,6 +61,7 @@ class PartSettings:
     control_cov: np.ndarray
     navigation: NavigationConfig
     navigation_at: str = "navigation"
+    odometry_cov: np.ndarray | None = None
 
 
 @dataclass(eq=False)
@@ -89,8 +91,9 @@ def make_belief(settings: PartSettings, scenario: Scenario, estimator: Choice,
 
     means, covs = scenario.robot_frame_prior()
     context = {} if rng is None else {"rng": rng}
+    q = settings.control_cov if settings.odometry_cov is None else settings.odometry_cov
     return _located(settings, estimator.at, lambda: make_estimator(
-        estimator.name, means, covs, control_cov=settings.control_cov, **context, **estimator.params))
+        estimator.name, means, covs, control_cov=q, **context, **estimator.params))
 
 
 def make_policy(settings: PartSettings, rig: Rig, policy: Choice) -> Policy:

@@ -82,7 +82,7 @@ class Check:
     def problem(self, value: Any, integer: bool) -> str | None:
         """What is wrong with an already typed ``value`` (None if nothing)."""
         if self.length is not None and len(value) != self.length:
-            return f"must have {self.length} entries, got {len(value)}"
+            return f"must have {self.length} entries"
         numbers = value if isinstance(value, list) else [value]
         if any(isinstance(x, (int, float)) and not _within(x, self) for x in numbers):
             return f"must be {self.bound_text(integer)}"

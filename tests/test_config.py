@@ -39,7 +39,8 @@ WRONG_TYPES = [
 ]
 OUT_OF_RANGE = [
     ("[motion]\ncontrol_var = [0.01, -0.01]\n", r"motion\.control_var: must be in \[1e-10, 10000\], got \[0\.01, -0\.01\]$"),
-    ("[rig]\nstereo_var = [0.01]\n", r"rig\.stereo_var: must have 2 entries"),
+    ("[rig]\nstereo_var = [0.01]\n", r"rig\.stereo_var: must have 2 entries, got \[0\.01\]$"),
+    ("[motion]\nodometry_var = [0.01, -1.0]\n", r"motion\.odometry_var: .*got \[0\.01, -1\.0\]$"),
     ("[policies.active]\nsamples = 0\n", r"policies\.active\.samples: must be an integer in \[1, 10000\], got 0"),
     ("[rig]\nfov_deg = 400\n", r"rig\.fov_deg: must be in \(0, 360\]"),
     ("[navigation]\nomega_max = 0\n", r"navigation\.omega_max: must be in \(0, 100\] rad/s"),
@@ -113,7 +114,7 @@ def test_cli_reports_one_line_and_exits_non_zero(tmp_path):
 
 @pytest.mark.parametrize("text,where", [
     ("[estimators.ekf]\ncontrol_cov = 0.1\n", r"estimators\.ekf\.control_cov: estimator 'ekf' takes 'control_cov' "
-                                              r"from \[motion\] control_var, not from its own table"),
+                                              r"from \[motion\] control_var \(an estimator: odometry_var where set\), not from its own table"),
     ("[policies.active]\ndt = 2.0\n", r"policies\.active\.dt: policy 'active' takes 'dt' from \[study\] dt"),
     ("[worlds.kinematic]\nrig = 1\n", r"worlds\.kinematic\.rig: world 'kinematic' takes 'rig' from \[rig\]"),
 ])

@@ -68,3 +68,26 @@ def test_a_world_is_closed_when_a_later_part_fails(paper_config, monkeypatch):
         build_parts(settings, paper_config.scenarios[0], paper_config.build_rig(), Choice("ekf"),
                     Choice("active", {"k": 1}, "policy"), Choice("kinematic"))
     assert len(closed) == 1
+
+
+@pytest.mark.parametrize("estimator", ["ekf", "particles-joint"])
+def test_the_estimators_predict_with_odometry_var_and_the_world_keeps_q(paper_config, estimator):
+    """``[motion] odometry_var`` is the estimators' process noise; the world still executes Q. Unset,
+    both are Q (the paper). A prediction with it spreads the belief by its covariance, not by Q's."""
+    from gazefg.config import config_from_dict
+    from gazefg.types import Control
+
+    data = {"study": {"scenarios": ["scenarios/prior-off.toml"]},
+            "motion": {"control_var": [0.01, 0.01], "odometry_var": [1e-4, 4e-4]}}
+    for odometry, q_belief in ((True, np.diag([1e-4, 4e-4])), (False, np.diag([0.01, 0.01]))):
+        if not odometry:
+            del data["motion"]["odometry_var"]
+        config = config_from_dict(data, str(ROOT / "studies" / "x.toml"))
+        parts = build_parts(config.settings, config.scenarios[0], config.build_rig(), Choice(estimator),
+                            Choice("active"), Choice("kinematic"))
+        np.testing.assert_array_equal(parts.world.control_cov, np.diag([0.01, 0.01]))
+        np.testing.assert_array_equal(parts.belief.control_cov, q_belief)
+        before = parts.belief.landmarks()[1][0]
+        parts.belief.predict(Control(0.1, 0.0), 1.0)
+        grown = np.trace(parts.belief.landmarks()[1][0] - before)
+        assert (grown < 0.01) if odometry else (grown > 0.02)
