@@ -145,12 +145,13 @@ class Stepper:
         gaze = self.gaze
         observations = self.world.observe(gaze)
         tic = time.process_time()
-        self.belief.update(observations, Look(self.rig, gaze, self.mode))
+        look = Look(self.rig, gaze, self.mode)
+        self.belief.update(observations, look)
         means, covs = self.belief.landmarks()  # inside the timing: estimators may defer work until read
         entropy = self.belief.entropy()
         t_update = time.process_time() - tic
         self.observations = observations
-        self.control = self.navigator.control(self.belief, observations)
+        self.control = self.navigator.control(self.belief, observations, look)
         self._sensed = (means, covs, entropy, t_update)
         return self.control
 

@@ -16,7 +16,10 @@ heading drift, whose mean falls near the robot though no particle does — a sea
   mean shift), i.e. to where a detection is most likely;
 - ``reach = "mass"``: the landmark is reached when at least ``reach_probability`` of its belief lies
   within ``switch_radius`` of the robot *and* it was detected within the last ``reach_memory``
-  steps — a landmark never seen is never reached because its mean is close.
+  steps — a landmark never seen is never reached because its mean is close. With
+  ``reach_counts = "looks"`` those steps are only the ones whose look could have detected it (the
+  belief gives the look a detection chance of at least :data:`DETECTABLE`): a real detector reads no
+  code closer than its near limit, so a landmark the robot stands on is not "unseen for many steps".
 
 ``give_up_steps`` (off by default) moves on from a landmark that has been the target that many steps
 without one detection: a defined end to a search that fails, so the rest of the course is still driven.
@@ -31,16 +34,20 @@ import numpy as np
 
 from .belief import Belief
 from .models import transition
+from .rig import Look
 from .schema import Check, Count, Positive, checked, one_of, section_of
 from .types import Control, Observation
 
-__all__ = ["Navigator", "NavigationConfig", "MAX_SPEED", "MAX_TURN_RATE"]
+__all__ = ["Navigator", "NavigationConfig", "MAX_SPEED", "MAX_TURN_RATE", "DETECTABLE"]
 
 
 #: The fastest forward speed a config may ask for, m/s (a mobile robot among landmarks, not a car).
 MAX_SPEED = 10.0
 #: The fastest turn rate a config may allow, rad/s.
 MAX_TURN_RATE = 100.0
+#: With ``reach_counts = "looks"``: a step counts towards ``reach_memory`` when the belief gives its look at
+#: least this chance of detecting the landmark.
+DETECTABLE = 0.5
 _Distance = Annotated[float, Check(gt=0, le=100, unit="m")]
 _Gain = Annotated[float, Check(ge=0, le=1000)]
 
@@ -64,6 +71,9 @@ class Navigator:
             ``switch_radius``, in (0, 1].
         reach_memory: with ``reach = "mass"``, the landmark must have been detected within this many
             steps (≥ 1).
+        reach_counts: what ``reach_memory`` counts: ``"steps"`` (every step) or ``"looks"`` (only the
+            steps whose look could have detected the landmark: module docstring); ``"looks"`` needs
+            the step's look passed to :meth:`control`.
         give_up_steps: move on from a landmark after this many steps as the target without a
             detection of it (≥ 1); ``None``: never (the paper).
         steer: ``"path"`` (the paper: follow the segment from the previous landmark to the target)
@@ -82,12 +92,14 @@ class Navigator:
                  dt: Positive = 1.0, target: Annotated[str, one_of("mean", "peak")] = "mean",
                  reach: Annotated[str, one_of("mean", "mass")] = "mean",
                  reach_probability: Annotated[float, Check(gt=0, le=1)] = 0.5, reach_memory: Count = 10,
-                 give_up_steps: Count | None = None, steer: Annotated[str, one_of("path", "pursuit")] = "path"):
-        self.target, self.reach, self.steer = target, reach, steer
+                 give_up_steps: Count | None = None, steer: Annotated[str, one_of("path", "pursuit")] = "path",
+                 reach_counts: Annotated[str, one_of("steps", "looks")] = "steps"):
+        self.target, self.reach, self.steer, self.reach_counts = target, reach, steer, reach_counts
         self.reach_probability, self.reach_memory = float(reach_probability), int(reach_memory)
         self.give_up_steps = None if give_up_steps is None else int(give_up_steps)
         self.given_up: list[int] = []
         self._since_seen = np.full(int(n_landmarks), np.inf)  # steps since each landmark was last detected
+        self._looks_since_seen = np.full(int(n_landmarks), np.inf)  # of those, the ones that could detect it
         self._as_target = 0  # steps the current landmark has been the target
         self.n_landmarks = int(n_landmarks)
         self.speed, self.switch_radius, self.lookahead = float(speed), float(switch_radius), float(lookahead)
@@ -99,11 +111,20 @@ class Navigator:
         self._integral = 0.0
         self._last_error: float | None = None
 
-    def control(self, belief: Belief, observations: Sequence[Observation] = ()) -> Control:
-        """The control for this step, from the belief after this step's update and the step's
-        ``observations`` (what was detected); advances the target."""
+    def control(self, belief: Belief, observations: Sequence[Observation] = (), look: Look | None = None) -> Control:
+        """The control for this step, from the belief after this step's update, the step's
+        ``observations`` (what was detected) and its ``look`` (where the cameras pointed; read only with
+        ``reach_counts = "looks"``); advances the target."""
         self._since_seen += 1.0
-        self._since_seen[[o.landmark for o in observations]] = 0.0
+        if self.reach_counts == "looks":
+            if look is None:
+                raise ValueError('reach_counts = "looks" needs the step\'s look')
+            points, weights = belief.weighted_points(range(self.n_landmarks))
+            chance = np.einsum("lp,lp->l", weights, 1.0 - look.miss_probability(points))
+            self._looks_since_seen += chance >= DETECTABLE
+        seen = [o.landmark for o in observations]
+        self._since_seen[seen] = 0.0
+        self._looks_since_seen[seen] = 0.0
         means, _ = belief.landmarks()
         if not self.done and self._reached(belief, means):
             self._advance()
@@ -126,7 +147,8 @@ class Navigator:
     def _reached(self, belief: Belief, means: np.ndarray) -> bool:
         if self.reach == "mean":
             return bool(np.hypot(*means[self.current]) < self.switch_radius)
-        if self._since_seen[self.current] >= self.reach_memory:
+        memory = self._since_seen if self.reach_counts == "steps" else self._looks_since_seen
+        if memory[self.current] >= self.reach_memory:
             return False
         points, weights = belief.weighted_points([self.current])
         near = np.hypot(points[0, :, 0], points[0, :, 1]) < self.switch_radius
@@ -145,6 +167,7 @@ class Navigator:
         new = object.__new__(type(self))
         new.__dict__.update(self.__dict__)
         new._start, new._since_seen, new.given_up = self._start.copy(), self._since_seen.copy(), list(self.given_up)
+        new._looks_since_seen = self._looks_since_seen.copy()
         return new
 
     @staticmethod

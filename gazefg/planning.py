@@ -104,11 +104,12 @@ class LookaheadPolicy(ActivePolicy):
         for _ in range(self.outcomes):
             after = predicted.copy()
             observations = self._sample_outcome(after, mode, current)
-            after.update(observations, Look(self.rig, self.rig.gazes[mode], self.rig.mode_names[mode]))
+            look = Look(self.rig, self.rig.gazes[mode], self.rig.mode_names[mode])
+            after.update(observations, look)
             if navigator is not None:
                 nav = navigator.copy()
                 nav.current = current
-                step = nav.control(after, observations)
+                step = nav.control(after, observations, look)
                 nxt = nav.current
             else:
                 step, nxt = control, current

@@ -175,3 +175,37 @@ def test_a_copy_drives_without_moving_the_original():
         twin.control(belief)
         twin.moved(Control(0.1, 0.2), 1.0)
     assert nav.current == 0 and nav.given_up == [] and np.array_equal(nav._start, np.zeros(2))
+
+
+def test_reach_memory_counts_only_looks_that_could_detect():
+    """A real detector reads nothing closer than its near limit: the robot that stands on a landmark
+    it last saw from 0.6 m away has not "failed to see it" since. With ``reach_counts = "looks"`` the
+    steps whose look gave the landmark no chance (here: within the 0.5 m near limit) do not age the
+    detection; looks that had every chance of seeing it and did not still do."""
+    import dataclasses
+
+    from gazefg.rig import DetectionModel, Look, Rig
+
+    rig = dataclasses.replace(Rig.paper(), detection=DetectionModel(near_m=0.5))
+    forward = Look(rig, rig.gaze("a"), "a")
+    rng = np.random.default_rng(2)
+    blind = particle_belief(rng.normal((0.35, 0.0), 0.02, (200, 2)))  # ahead, inside the near limit
+    visible = particle_belief(rng.normal((1.0, 0.0), 0.02, (200, 2)))  # ahead, in every forward cone
+    arrived = particle_belief(rng.normal((0.05, 0.0), 0.02, (200, 2)))
+    assert forward.miss_probability(np.array([[0.35, 0.0]]))[0] == 1.0
+    assert forward.miss_probability(np.array([[1.0, 0.0]]))[0] == 0.0
+
+    def drive(counts, between):
+        nav = Navigator(2, reach="mass", reach_memory=3, reach_counts=counts)
+        nav.control(between, [_stereo(0, (0.6, 0.0))], forward)
+        for _ in range(5):
+            nav.control(between, [], forward)
+        assert nav.current == 0  # the belief is not within the switch radius yet
+        nav.control(arrived, [], forward)
+        return nav.current
+
+    assert drive("looks", blind) == 1  # five blind steps: the detection is still recent
+    assert drive("steps", blind) == 0  # the paper-style count: six steps since the detection
+    assert drive("looks", visible) == 0  # five looks that should have seen it and did not
+    with pytest.raises(ValueError, match="look"):
+        Navigator(2, reach="mass", reach_counts="looks").control(arrived)
