@@ -45,6 +45,8 @@ study-search: $(STAMP)
 	$(VENV)/bin/gazefg study studies/search.toml --out out/search --overwrite
 	$(VENV)/bin/gazefg study studies/search-baseline.toml --out out/search-baseline --overwrite
 	$(PY) studies/search.py out/search out/search-baseline
+	$(VENV)/bin/gazefg study studies/search-beyond.toml --out out/search-beyond --overwrite
+	$(PY) studies/search.py out/search-beyond out/search-baseline
 
 clean:
 	rm -rf $(VENV) out build *.egg-info
