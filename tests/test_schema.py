@@ -30,7 +30,7 @@ def test_tuple_parameters_are_checked_item_by_item():
     (400, Annotated[float, Check(gt=0, le=360, unit="degrees")], r"must be in \(0, 360\] degrees, got 400"),
     (0, Annotated[int, Check(ge=1, le=10)], r"must be an integer in \[1, 10\], got 0"),  # says it is a count
     ([1.0, -2.0], Annotated[list[float], Check(gt=0)], r"must be > 0, got \[1.0, -2.0\]"),
-    ([1.0], Annotated[list[float], Check(length=2)], r"must have 2 entries, got 1, got \[1.0\]"),
+    ([1.0], Annotated[list[float], Check(length=2)], r"must have 2 entries, got \[1.0\]"),
     (0, Count | None, "must be an integer >= 1, got 0"),  # the bound of the option the value's type picks
     ("x", Count | None, "must be int or nothing, got 'x'"),
     (3, Annotated[int, Check(rule=lambda v: None if v % 2 == 0 else "must be even")], "must be even, got 3"),
