@@ -372,11 +372,9 @@ class Rig:
             shape (..., C), in [0, 1].
         """
         points = np.asarray(points, dtype=float)
-        inside = self.visible(points, gaze)
-        if self.detection.perfect:
-            return inside.astype(float)
-        d = points[..., None, :] - self._offsets
-        return inside * self.detection.probability(np.hypot(d[..., 0], d[..., 1]), self._range)
+        rows = points.reshape(1, 2) if points.ndim == 1 else points  # (..., P, 2)
+        p = self.detection_probabilities(rows, np.asarray(gaze, dtype=float).reshape(1, -1))[..., 0, :, :]
+        return p.reshape(points.shape[:-1] + (len(self.cameras),))
 
     def detection_probabilities(self, points: np.ndarray, gazes: np.ndarray) -> np.ndarray:
         """:meth:`detection_probability` of points under several gazes at once.
@@ -385,15 +383,23 @@ class Rig:
             points: robot-frame points, shape (..., P, 2), m.
             gazes: pan angles, shape (G, C), rad.
         Returns:
-            shape (..., G, P, C), in [0, 1].
+            shape (..., G, P, C), in [0, 1] (laid out with the points innermost: the same cone test
+            as :meth:`visible`, on rows of P points rather than triples of cameras).
         """
-        points = np.asarray(points, dtype=float)[..., None, :, :]  # (..., 1, P, 2)
+        points = np.asarray(points, dtype=float)
         gazes = np.asarray(gazes, dtype=float)
-        inside = self._inside(points, np.cos(gazes)[:, None, :], np.sin(gazes)[:, None, :])  # (..., G, P, C)
+        dx, dy = points[..., None, None, :, 0], points[..., None, None, :, 1]  # (..., 1, 1, P)
+        if self._offset:
+            dx, dy = dx - self._offsets[:, 0, None], dy - self._offsets[:, 1, None]  # (..., 1, C, P)
+        r = np.sqrt(dx * dx + dy * dy)
+        along = dx * np.cos(gazes)[..., None]
+        along += dy * np.sin(gazes)[..., None]  # (..., G, C, P)
+        inside = (along >= r * self._cos_half[:, None]) & (r <= self._range[:, None])
         if self.detection.perfect:
-            return inside.astype(float)
-        d = points[..., None, :] - self._offsets
-        return inside * self.detection.probability(np.hypot(d[..., 0], d[..., 1]), self._range)
+            p = inside.astype(float)
+        else:
+            p = inside * self.detection.probability(np.hypot(dx, dy), self._range[:, None])
+        return p.swapaxes(-1, -2)
 
     def observe(self, points: np.ndarray, gaze: np.ndarray, rng: np.random.Generator,
                 missing: tuple[np.random.Generator, DetectionModel] | None = None) -> list[Observation]:

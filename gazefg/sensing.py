@@ -33,7 +33,7 @@ from .models import wrap_angle
 from .rig import Look, Rig
 from .types import Observation
 
-__all__ = ["DETECTION_FLOOR", "detection_probabilities", "detection_logs", "measurement_log_likelihood",
+__all__ = ["DETECTION_FLOOR", "detection_probabilities", "measurement_log_likelihood",
            "detection_log_likelihood", "outcome_log_likelihood", "camera_bearings"]
 
 #: ε, the smallest chance a belief gives any camera to detect, or to miss, a landmark.
@@ -55,22 +55,13 @@ def detection_probabilities(rig: Rig, points: np.ndarray, gazes: np.ndarray,
     return np.clip(rig.detection_probabilities(points, np.atleast_2d(gazes)), floor, 1.0 - floor)
 
 
-def detection_logs(rig: Rig, points: np.ndarray, gazes: np.ndarray,
-                   floor: float = DETECTION_FLOOR) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`detection_probabilities` with their logarithms: p, log p and log(1 − p), each (..., G, P, C).
-    For the paper's perfect detector p is ε or 1 − ε, and the logarithms are looked up, not computed."""
-    p = detection_probabilities(rig, points, gazes, floor)
-    if rig.detection.perfect:
-        inside = p > 0.5
-        low, high = np.log(floor), np.log1p(-floor)
-        return p, np.where(inside, high, low), np.where(inside, low, high)
-    return p, np.log(p), np.log1p(-p)
-
-
 def camera_bearings(rig: Rig, points: np.ndarray) -> np.ndarray:
-    """Direction of each point from each camera's position, shape (..., C), rad."""
-    d = np.asarray(points, dtype=float)[..., None, :] - rig.camera_offsets
-    return np.arctan2(d[..., 1], d[..., 0])
+    """Direction of each point from each camera's position, shape (..., C, P) for points (..., P, 2)
+    (rows of points, as the MI's kernel reads them), rad."""
+    points = np.asarray(points, dtype=float)
+    dx = points[..., None, :, 0] - rig.camera_offsets[:, 0, None]
+    dy = points[..., None, :, 1] - rig.camera_offsets[:, 1, None]
+    return np.arctan2(dy, dx)
 
 
 def measurement_log_likelihood(points: np.ndarray, observations: Sequence[Observation]) -> np.ndarray:

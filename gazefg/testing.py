@@ -36,8 +36,8 @@ from .rig import Look, Rig
 from .types import Control, Observation
 from .world import Truth, World
 
-__all__ = ["reference_kl_samples", "DenseSlamFilter", "LandmarkFilters", "check_estimator", "check_policy",
-           "check_world"]
+__all__ = ["reference_kl_samples", "reference_particle_gains", "reference_draw_kls", "DenseSlamFilter",
+           "LandmarkFilters", "check_estimator", "check_policy", "check_world"]
 
 
 def _kl(mean_q, cov_q, mean_p, cov_p) -> float:
@@ -461,3 +461,27 @@ def reference_particle_gains(points: np.ndarray, log_weights: np.ndarray, rig: R
                 kls.append(float(np.sum(posterior[kept] * np.log(posterior[kept] / w[kept]))))
             out[j, g] = total + (1.0 - p_miss) * float(np.mean(kls))
     return out
+
+
+def reference_draw_kls(coef: np.ndarray, xfeat: np.ndarray, bearings: np.ndarray, gazes: np.ndarray,
+                       base: np.ndarray, log_w: np.ndarray) -> np.ndarray:
+    """The compiled kernel :func:`gazefg.reward._particle_kl.draw_kls` in plain numpy (float64, libm's
+    ``exp``), arguments and result as there: the features of every gaze written out as one
+    (L, G, 2C + 3, M) array, the draws' log-likelihoods ``a = coef @ features + base`` as one
+    (L, G, K, M) array, then each draw's KL(posterior ‖ prior) about its maximum, (L, G, K), nats."""
+    from .models import wrap_angle
+
+    L, C, M = bearings.shape
+    G = gazes.shape[0]
+    phi = wrap_angle(bearings[:, None] - gazes[None, :, :, None])  # (L, G, C, M)
+    features = np.empty((L, G, 2 * C + 3, M))
+    features[:, :, 0:3] = xfeat[:, None]
+    features[:, :, 3::2] = phi
+    features[:, :, 4::2] = phi * phi
+    a = coef @ features + base[:, :, None, :]
+    d = a - a.max(axis=-1, keepdims=True)
+    e = np.exp(d)
+    total = e.sum(axis=-1)
+    with np.errstate(invalid="ignore"):  # −inf − (−inf) where a particle has no weight: e = 0 there
+        terms = np.where(e > 0.0, e * (d - log_w[:, None, None, :]), 0.0)
+    return terms.sum(axis=-1) / total - np.log(total)

@@ -29,14 +29,14 @@ def particles(means, covs, seed=1, **params):
 @pytest.mark.parametrize("rig", [Rig.paper(), OFFSET_RIG], ids=["paper", "offset-falloff"])
 def test_full_mi_equals_the_per_draw_loop(rig):
     """The vectorised MI against gazefg.testing's one-draw-at-a-time loop on the same random numbers
-    (which weighs each outcome with the estimator's own update likelihood): equal to the float32
-    rounding of the posterior weights (10⁻⁶ relative)."""
+    (which weighs each outcome with the estimator's own update likelihood): equal to rounding
+    (10⁻¹⁰ relative; the compiled kernel's own exponential is good to 10⁻¹¹)."""
     rng = np.random.default_rng(0)
     pts = rng.normal([1.5, 0.5], 0.8, (2, 60, 2))
     lw = rng.normal(0.0, 1.0, (2, 60))
     fast = particle_information_gains(pts, lw, rig, 7, np.random.default_rng(5))
     slow = reference_particle_gains(pts, lw, rig, 7, np.random.default_rng(5))
-    np.testing.assert_allclose(fast, slow, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(fast, slow, rtol=1e-10, atol=1e-12)
 
 
 @pytest.mark.parametrize("p_seen", [0.5, 0.1, 0.9])

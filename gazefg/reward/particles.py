@@ -29,7 +29,7 @@ import numpy as np
 
 from ..models import wrap_angle
 from ..rig import Rig
-from ..sensing import DETECTION_FLOOR, camera_bearings, detection_logs
+from ..sensing import DETECTION_FLOOR, camera_bearings, detection_probabilities
 
 __all__ = ["ParticleDraws", "draw_outcomes", "particle_information_gains"]
 
@@ -58,8 +58,8 @@ class ParticleDraws:
         self.camera, self.bearing, self.stereo_mean = camera, bearing, stereo_mean
 
 
-def draw_outcomes(points: np.ndarray, weights: np.ndarray, logs: tuple[np.ndarray, np.ndarray, np.ndarray], rig: Rig,
-                  samples: int, rng: np.random.Generator) -> ParticleDraws:
+def draw_outcomes(points: np.ndarray, weights: np.ndarray, p: np.ndarray, rig: Rig, samples: int,
+                  rng: np.random.Generator, detected: np.ndarray | None = None) -> ParticleDraws:
     """Draw ``samples`` detected outcomes per landmark and gaze.
 
     Random numbers, in this order: K uniforms per (landmark, gaze) for the particle (stratified: draw
@@ -70,32 +70,34 @@ def draw_outcomes(points: np.ndarray, weights: np.ndarray, logs: tuple[np.ndarra
     Args:
         points: particles (L, M, 2), robot frame, m.
         weights: their normalised weights (L, M).
-        logs: per-camera detection chances p (L, G, M, C), log p and log(1 − p), from
-            :func:`gazefg.sensing.detection_logs`.
+        p: per-camera detection chances (L, G, M, C) of :func:`gazefg.sensing.detection_probabilities`.
         rig: cameras and sensor noise.
         samples: K.
         rng: source of the draws.
+        detected: 1 − π_i = 1 − ∏_c (1 − p_c) if the caller has it, (L, G, M).
     """
-    p, log_p, log_q = logs
     L, G, M, C = p.shape
     K = samples
-    detect = weights[:, None, :] * -np.expm1(log_q.sum(axis=-1))  # w_i (1 − π_i), (L, G, M)
-    cdf = np.cumsum(detect, axis=-1)
+    if detected is None:
+        detected = 1.0 - np.prod(1.0 - p, axis=-1)
+    cdf = np.cumsum(weights[:, None, :] * detected, axis=-1)  # of w_i (1 − π_i), (L, G, M)
     cdf /= cdf[..., -1:]
-    rows = np.arange(L * G, dtype=float).reshape(L, G, 1)
+    rows = np.arange(L * G).reshape(L, G, 1)
     u = (np.arange(K) + rng.random((L, G, K))) / K  # stratified: one draw in each K-th of the distribution
-    index = np.searchsorted((cdf + rows).ravel(), (u + rows).ravel(), side="right").reshape(L, G, K)
-    index -= (np.arange(L * G) * M).reshape(L, G, 1)
+    index = np.searchsorted((cdf + rows).ravel(), (u + rows).ravel(), side="right").reshape(L, G, K) - rows * M
     np.minimum(index, M - 1, out=index)  # u at the very top of a row's cdf
 
+    # The pattern S ≠ ∅ from P(S | x) ∝ ∏_{c ∈ S} p_c ∏_{c ∉ S} (1 − p_c), patterns first (P, L, G, K).
     lane = np.arange(L)[:, None, None]
     gaze = np.arange(G)[None, :, None]
+    p_drawn = p[lane, gaze, index].transpose(3, 0, 1, 2)  # (C, L, G, K)
     bits = _patterns(C)  # (P, C)
-    log_pattern = log_p[lane, gaze, index] @ bits.T + log_q[lane, gaze, index] @ (~bits).T  # (L, G, K, P)
-    chance = np.exp(log_pattern - log_pattern.max(axis=-1, keepdims=True))
-    pattern_cdf = np.cumsum(chance, axis=-1)
-    pattern_cdf /= pattern_cdf[..., -1:]
-    which = (pattern_cdf < rng.random((L, G, K))[..., None]).sum(axis=-1)
+    chance = np.where(bits[:, 0, None, None, None], p_drawn[0], 1.0 - p_drawn[0])
+    for c in range(1, C):
+        chance *= np.where(bits[:, c, None, None, None], p_drawn[c], 1.0 - p_drawn[c])
+    pattern_cdf = np.cumsum(chance, axis=0)
+    pattern_cdf /= pattern_cdf[-1]
+    which = (pattern_cdf < rng.random((L, G, K))).sum(axis=0)
     np.minimum(which, len(bits) - 1, out=which)
     pattern = bits[which]  # (L, G, K, C)
     n_cams = pattern.sum(axis=-1)
@@ -104,12 +106,10 @@ def draw_outcomes(points: np.ndarray, weights: np.ndarray, logs: tuple[np.ndarra
     camera = np.where(stereo, 0, pattern.argmax(axis=-1))
 
     x = points[lane, index]  # (L, G, K, 2)
-    offsets = rig.camera_offsets[camera]  # (L, G, K, 2)
-    d = x - offsets
+    d = x - rig.camera_offsets[camera]
     bearing = np.arctan2(d[..., 1], d[..., 0]) + np.sqrt(rig.bearing_var) * rng.standard_normal((L, G, K))
     nu = rng.standard_normal((L, G, K, 2))
-    chol = np.linalg.cholesky(rig.stereo_cov)
-    stereo_mean = x + (nu @ chol.T) / np.sqrt(np.maximum(pairs, 1))[..., None]
+    stereo_mean = x + (nu @ np.linalg.cholesky(rig.stereo_cov).T) / np.sqrt(np.maximum(pairs, 1))[..., None]
     return ParticleDraws(index, pattern, stereo, pairs, camera, wrap_angle(bearing), stereo_mean)
 
 
@@ -129,61 +129,53 @@ def particle_information_gains(points: np.ndarray, log_weights: np.ndarray, rig:
     """
     if int(samples) != samples or samples < 1:
         raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
+    from ._particle_kl import draw_kls  # numba: imported (and compiled or loaded) on first use
+
     points = np.asarray(points, dtype=float)
     log_weights = np.asarray(log_weights, dtype=float)
     gazes = rig.gazes if gazes is None else np.atleast_2d(np.asarray(gazes, dtype=float))
     log_w = log_weights - _logsumexp(log_weights)[:, None]
     weights = np.exp(log_w)  # (L, M)
-    logs = detection_logs(rig, points, gazes, floor)  # p, log p, log(1 − p): (L, G, M, C)
-    log_miss = logs[2].sum(axis=-1)  # log π_i, (L, G, M)
-    miss = np.exp(log_miss)
+    p = detection_probabilities(rig, points, gazes, floor)  # (L, G, M, C)
+    miss = np.prod(1.0 - p, axis=-1)  # π_i ≥ ε^C, (L, G, M)
+    log_miss = np.log(miss)
     p_miss = np.einsum("lm,lgm->lg", weights, miss)
     miss_share = np.einsum("lm,lgm->lg", weights, miss * log_miss) - p_miss * np.log(p_miss)
 
-    draws = draw_outcomes(points, weights, logs, rig, samples, rng)
+    detected = 1.0 - miss
+    draws = draw_outcomes(points, weights, p, rig, samples, rng, detected)
     # log p(z_k | x_i) + log w_i of every drawn outcome k and particle i, up to terms in k alone (they
-    # cancel in the KL), as one product of per-draw coefficients and per-particle features, (L, G, K, M):
-    # detected, log(1 − π_i); a stereo mean z̄ of n points
+    # cancel in the KL), as a product of per-draw coefficients and per-particle features plus
+    # log(1 − π_i) + log w_i (detected): a stereo mean z̄ of n points
     # −(n/2)(z̄ − x)ᵀW⁻¹(z̄ − x) = n (z̄ᵀW⁻¹x − ½ xᵀW⁻¹x) + …; a bearing β from camera c
     # −(β − φ_c(x))²/(2σβ²) = (β φ − φ²/2)/σβ² + …, both angles taken from the camera's gaze so
     # that the seam at ±π lies behind the camera, where no bearing is measured (exact to within
-    # terms far below the rounding of a likelihood that matters).
-    a = _coefficients(draws, rig, gazes) @ _features(points, log_w, log_miss, rig, gazes)
-    top = a.max(axis=-1, keepdims=True)
-    d = np.empty(a.shape, dtype=np.float32)
-    np.subtract(a, top, out=d, casting="same_kind")
-    e = np.exp(d)  # float32: the exponential is most of the cost, and its rounding is far below the Monte-Carlo error
-    total = e.sum(axis=-1, dtype=np.float64)
-    # KL_k = Σ_i e_ki (a_ki − log w_i) / Σ_i e_ki − logsumexp_i a_ki, written about the maximum
-    spread = np.einsum("lgkm,lgkm->lgk", e, d, dtype=np.float64)
-    spread -= (e @ log_w.astype(np.float32)[:, None, :, None])[..., 0]
-    kl = spread / total - np.log(total)
+    # terms far below the rounding of a likelihood that matters). The compiled kernel forms the
+    # product, its exponential and the KL of each draw in one pass (gazefg.testing.reference_draw_kls
+    # is the same in numpy).
+    xfeat, bearings = particle_features(points, rig)
+    with np.errstate(divide="ignore"):
+        base = np.log(detected) + log_w[:, None]
+    kl = draw_kls(draw_coefficients(draws, rig, gazes), xfeat, bearings, gazes, base, log_w)
     return miss_share + (1.0 - p_miss) * kl.mean(axis=-1)
 
 
-def _features(points, log_w, log_miss, rig: Rig, gazes: np.ndarray) -> np.ndarray:
-    """Per-particle features (L, G, 2C + 4, M) of :func:`_coefficients` (rows contiguous): W⁻¹x,
-    −½xᵀW⁻¹x, (φ_c, φ_c²) for each camera c, and log(1 − π) + log w."""
-    L, G, M = log_miss.shape
-    C = len(rig.cameras)
-    info = np.linalg.inv(rig.stereo_cov)
+def particle_features(points: np.ndarray, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
+    """The per-particle features of the draws' log-likelihoods: W⁻¹x and −½xᵀW⁻¹x, (L, 3, M), and
+    the direction of each particle from each camera, (L, C, M), rad (rows contiguous)."""
+    L, M, _ = points.shape
     x = points.transpose(0, 2, 1)  # (L, 2, M)
-    scaled = info @ x  # W⁻¹x, (L, 2, M)
-    phi = camera_bearings(rig, points).transpose(0, 2, 1)[:, None] - gazes[None, :, :, None]  # (L, G, C, M)
-    phi = wrap_angle(phi, out=phi)
-    out = np.empty((L, G, 2 * C + 4, M))
-    out[:, :, 0:2] = scaled[:, None]
-    out[:, :, 2] = -0.5 * np.einsum("ldm,ldm->lm", scaled, x)[:, None]
-    out[:, :, 3 : 2 * C + 3 : 2] = phi
-    out[:, :, 4 : 2 * C + 4 : 2] = phi * phi
-    out[:, :, -1] = np.log(-np.expm1(log_miss)) + log_w[:, None]
-    return out
+    xfeat = np.empty((L, 3, M))
+    np.matmul(np.linalg.inv(rig.stereo_cov), x, out=xfeat[:, 0:2])  # W⁻¹x
+    xfeat[:, 2] = -0.5 * np.einsum("ldm,ldm->lm", xfeat[:, 0:2], x)
+    return xfeat, camera_bearings(rig, points)
 
 
-def _coefficients(draws: ParticleDraws, rig: Rig, gazes: np.ndarray) -> np.ndarray:
-    """Per-draw coefficients (L, G, K, 2C + 4) of :func:`_features`."""
+def draw_coefficients(draws: ParticleDraws, rig: Rig, gazes: np.ndarray) -> np.ndarray:
+    """Per-draw coefficients (L, G, K, 2C + 3) of :func:`particle_features`: n·z̄ and n of a stereo
+    mean; (β/σβ², −1/(2σβ²)) in camera c's pair of columns for a bearing β (taken from the gaze)."""
     L, G, K, C = draws.pattern.shape
-    out = np.zeros((L, G, K, 2 * C + 4))
+    out = np.zeros((L, G, K, 2 * C + 3))
     n = draws.pairs.astype(float)
     out[..., 0:2] = n[..., None] * draws.stereo_mean
     out[..., 2] = n
@@ -192,7 +184,6 @@ def _coefficients(draws: ParticleDraws, rig: Rig, gazes: np.ndarray) -> np.ndarr
     beta = wrap_angle(draws.bearing[lane, gaze, k] - gazes[gaze, cam])
     out[lane, gaze, k, 3 + 2 * cam] = beta / rig.bearing_var
     out[lane, gaze, k, 4 + 2 * cam] = -0.5 / rig.bearing_var
-    out[..., -1] = 1.0
     return out
 
 
