@@ -95,8 +95,8 @@ def transition(points: np.ndarray, v: float, omega: float, dt: float) -> np.ndar
         robot-frame positions after the step, same shape.
     """
     points = np.asarray(points, dtype=float)
-    dx, dy, dth = displacement(v, omega, dt)
-    c, s = _cos_sin(dth)
+    c, s = _cos_sin(omega * dt)
+    dx, dy = v * dt * c, -v * dt * s  # displacement(v, omega, dt), without its cos and sin twice
     if isinstance(c, float):  # one control for every point: one small matmul (the policy's hot path)
         out = points @ np.array([[c, -s], [s, c]])
         out -= (dx, dy)

@@ -25,7 +25,9 @@ hypotheses of one outcome only.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -33,7 +35,8 @@ from .models import wrap_angle
 from .rig import Look, Rig
 from .types import Observation
 
-__all__ = ["DETECTION_FLOOR", "detection_probabilities", "measurement_log_likelihood",
+__all__ = ["DETECTION_FLOOR", "CombinedStereo", "combine_stereo", "detection_probabilities",
+           "measurement_log_likelihood",
            "detection_log_likelihood", "outcome_log_likelihood", "camera_bearings"]
 
 #: ε, the smallest chance a belief gives any camera to detect, or to miss, a landmark.
@@ -64,8 +67,45 @@ def camera_bearings(rig: Rig, points: np.ndarray) -> np.ndarray:
     return np.arctan2(dy, dx)
 
 
+class CombinedStereo(NamedTuple):
+    """Several stereo points of one landmark as one (:func:`combine_stereo`).
+
+    Attributes:
+        value: ẑ = A⁻¹ Σ_k R_k⁻¹ z_k, (2,), m.
+        noise: A⁻¹ = (Σ_k R_k⁻¹)⁻¹, (2, 2), m².
+        scatter: s = Σ_k z_kᵀR_k⁻¹z_k − ẑᵀAẑ ≥ 0 (the points' spread about ẑ).
+        log_factor: log of everything in Π_k N(z_k; x, R_k) free of x beyond N(ẑ; x, A⁻¹):
+            −½ s − (n − 1) log 2π − ½ (log det A + Σ_k log det R_k), nats.
+    """
+
+    value: np.ndarray
+    noise: np.ndarray
+    scatter: float
+    log_factor: float
+
+
+def combine_stereo(observations: Sequence[Observation]) -> CombinedStereo:
+    """n stereo points of one landmark as one measurement with the same likelihood in x:
+    Π_k N(z_k; x, R_k) = N(ẑ; x, A⁻¹) · exp(log_factor). A Kalman update with (ẑ, A⁻¹) is the n
+    updates in turn (H = I for all of them), in one pass over the hypotheses. One point is itself."""
+    if len(observations) == 1:
+        return CombinedStereo(observations[0].value, observations[0].noise, 0.0, 0.0)
+    z = np.array([obs.value for obs in observations])  # (n, 2)
+    R = np.array([obs.noise for obs in observations])  # (n, 2, 2)
+    info = np.linalg.inv(R)
+    A = info.sum(axis=0)
+    b = np.einsum("kde,ke->d", info, z)  # Σ_k R_k⁻¹ z_k
+    noise = np.linalg.inv(A)
+    value = noise @ b
+    scatter = max(float(np.einsum("kd,kde,ke->", z, info, z) - value @ b), 0.0)
+    log_factor = (-0.5 * scatter - (len(observations) - 1) * math.log(2.0 * math.pi)
+                  - 0.5 * (math.log(np.linalg.det(A)) + float(np.log(np.linalg.det(R)).sum())))
+    return CombinedStereo(value, noise, scatter, log_factor)
+
+
 def measurement_log_likelihood(points: np.ndarray, observations: Sequence[Observation]) -> np.ndarray:
-    """Σ log N(z; h(x), R) over one landmark's observations, without the terms free of x.
+    """Σ log N(z; h(x), R) over one landmark's observations, without the terms free of x (the
+    stereo points' scatter about their combination, :func:`combine_stereo`, is kept).
 
     Args:
         points: hypotheses of the landmark's robot-frame position, shape (..., 2), m.
@@ -75,26 +115,29 @@ def measurement_log_likelihood(points: np.ndarray, observations: Sequence[Observ
     """
     points = np.asarray(points, dtype=float)
     out = np.zeros(points.shape[:-1])
+    stereo = [obs for obs in observations if obs.kind == "stereo"]
+    if stereo:  # Σ_k −½(z_k − x)ᵀR_k⁻¹(z_k − x) = −½(ẑ − x)ᵀA(ẑ − x) − ½ s
+        one = combine_stereo(stereo)
+        d0, d1 = one.value[0] - points[..., 0], one.value[1] - points[..., 1]
+        (r00, r01), (r10, r11) = one.noise.tolist()
+        det = r00 * r11 - r01 * r10  # R⁻¹ = [[r11, −r01], [−r10, r00]] / det
+        out -= (0.5 / det) * (r11 * d0 * d0 - (r01 + r10) * d0 * d1 + r00 * d1 * d1) + 0.5 * one.scatter
     for obs in observations:
-        if obs.kind == "stereo":
-            d = obs.value - points
-            info = np.linalg.inv(obs.noise)
-            out -= 0.5 * (info[0, 0] * d[..., 0] ** 2 + (info[0, 1] + info[1, 0]) * d[..., 0] * d[..., 1]
-                          + info[1, 1] * d[..., 1] ** 2)
-        else:
+        if obs.kind != "stereo":
             d = points - obs.origin
             residual = wrap_angle(obs.value[0] - np.arctan2(d[..., 1], d[..., 0]))
             out -= 0.5 * residual**2 / obs.noise[0, 0]
     return out
 
 
-def detection_log_likelihood(points: np.ndarray, detected: bool, look: Look | None,
+def detection_log_likelihood(points: np.ndarray, detected: bool | np.ndarray, look: Look | None,
                              floor: float = DETECTION_FLOOR, p: np.ndarray | None = None) -> np.ndarray:
     """log(1 − π(x)) if the landmark was detected, log π(x) if not, under ``look``; zeros without a look.
 
     Args:
         points: hypotheses (..., 2), robot frame, m.
-        detected: whether any camera detected the landmark.
+        detected: whether any camera detected the landmark; or one such flag per set of hypotheses,
+            an array broadcasting against ``points.shape[:-2]`` (several landmarks' sets at once).
         look: the gaze the images were taken with, or ``None``.
         floor: ε of :func:`detection_probabilities`.
         p: ``look.detection_probability(points)`` if the caller has it already, (..., C).
@@ -105,8 +148,13 @@ def detection_log_likelihood(points: np.ndarray, detected: bool, look: Look | No
     if look is None:
         return np.zeros(points.shape[:-1])
     p = look.detection_probability(points) if p is None else p
-    log_miss = np.log1p(-np.clip(p, floor, 1.0 - floor)).sum(axis=-1)
-    return np.log(-np.expm1(log_miss)) if detected else log_miss
+    miss = np.prod(1.0 - np.clip(p, floor, 1.0 - floor), axis=-1)  # π ≥ ε^C: its log is exact enough
+    if np.ndim(detected) == 0:
+        return np.log1p(-miss) if detected else np.log(miss)
+    rows = np.broadcast_to(detected, miss.shape[:-1])
+    out = np.log(miss)
+    out[rows] = np.log1p(-miss[rows])
+    return out
 
 
 def outcome_log_likelihood(points: np.ndarray, observations: Sequence[Observation], look: Look | None,

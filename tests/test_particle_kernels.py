@@ -1,16 +1,20 @@
 """The fast paths of the particle beliefs against their plain references: the MI's compiled kernel
 against numpy, the rig's batched detection chances against its one-gaze cone test and detection
-model."""
+model, several stereo points taken as one against the stacked linear-Gaussian update, the kernel
+update against each component's EKF updates one at a time."""
 
 import json
+import math
 import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from scipy.stats import multivariate_normal
 
 from gazefg.config import RigConfig
+from gazefg.estimators.particles import kernel_update, silverman_h2, weighted_moments
 from gazefg.reward._particle_kl import draw_kls
 from gazefg.reward.particles import (
     draw_coefficients,
@@ -19,8 +23,9 @@ from gazefg.reward.particles import (
     particle_information_gains,
 )
 from gazefg.rig import Look, Rig
-from gazefg.sensing import detection_probabilities
+from gazefg.sensing import combine_stereo, detection_probabilities, measurement_log_likelihood
 from gazefg.testing import reference_draw_kls
+from gazefg.types import Observation
 
 OFFSET_RIG = RigConfig(offsets_m=[[0.0, 0.15], [0.0, 0.0], [0.0, -0.15]], p_detect=0.9,
                        p_detect_at_range=0.4, p_detect_falloff_m=1.0, p_detect_near_m=0.3).build()
@@ -151,3 +156,94 @@ def test_batched_detection_chances_are_the_cone_test_times_p_d(rig):
             np.testing.assert_array_equal(look.detection_probability(points[lane]), want)
             np.testing.assert_array_equal(look.detection_probability(points[lane, 5]), want[5])
         np.testing.assert_array_equal(Look(rig, gaze).detection_probability(points), got[:, g])
+
+
+def test_several_stereo_points_are_one_with_the_same_likelihood():
+    """combine_stereo: Σ_k log N(z_k; x, R_k) = log N(ẑ; x, A⁻¹) + log_factor at any x (scipy's
+    densities), and the measurement log-likelihood of the points together is the sum of each's."""
+    rng = np.random.default_rng(5)
+    covs = [np.diag([0.01, 0.02]), np.array([[0.02, 0.006], [0.006, 0.01]]), np.diag([0.03, 0.01])]
+    obs = [Observation(0, "stereo", rng.normal([1.5, 0.2], 0.1), c, (0, 1)) for c in covs]
+    one = combine_stereo(obs)
+    x = rng.normal([1.5, 0.2], 0.3, (25, 2))
+    want = sum(multivariate_normal(o.value, o.noise).logpdf(x) for o in obs)
+    got = multivariate_normal(one.value, one.noise).logpdf(x) + one.log_factor
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    each = sum(measurement_log_likelihood(x, [o]) for o in obs)
+    np.testing.assert_allclose(measurement_log_likelihood(x, obs), each, rtol=1e-12)
+    assert combine_stereo(obs[:1]).value is obs[0].value  # one point is itself
+
+
+def test_the_kernel_update_of_several_stereo_points_is_the_stacked_kalman_update():
+    """Each kernel component N(m_i, h²Σ) updated by three stereo points at once must be the Kalman
+    update with the stacked measurement (H = [I; I; I], R block-diagonal, numpy.linalg), its log
+    predictive likelihood scipy's density of the stacked points, its new point the posterior mean
+    plus the Cholesky factor times the generator's normals."""
+    rng = np.random.default_rng(6)
+    M = 30
+    pts = rng.normal([1.5, 0.3], 0.4, (1, M, 2))
+    lw = rng.normal(0.0, 0.5, (1, M))
+    lw -= np.log(np.exp(lw).sum())
+    covs = [np.diag([0.01, 0.02]), np.array([[0.02, 0.006], [0.006, 0.01]]), np.diag([0.03, 0.01])]
+    obs = [Observation(0, "stereo", rng.normal([1.5, 0.3], 0.1), c, (0, 1)) for c in covs]
+    new, ll = kernel_update(pts, lw, obs, np.random.default_rng(9))
+    z = np.random.default_rng(9).standard_normal((1, M, 2))[0]
+    h2 = silverman_h2(M)
+    mean, cov = weighted_moments(np.exp(lw), pts)
+    a = math.sqrt(1.0 - h2)
+    H = np.vstack([np.eye(2)] * 3)
+    R = np.zeros((6, 6))
+    for k, c in enumerate(covs):
+        R[2 * k:2 * k + 2, 2 * k:2 * k + 2] = c
+    zs = np.concatenate([o.value for o in obs])
+    C = h2 * cov[0]
+    for i in range(M):
+        m = a * pts[0, i] + (1.0 - a) * mean[0]
+        S = H @ C @ H.T + R
+        gain = C @ H.T @ np.linalg.inv(S)
+        post_mean = m + gain @ (zs - H @ m)
+        post_cov = C - gain @ H @ C + 1e-8 * np.eye(2)
+        assert ll[0, i] == pytest.approx(multivariate_normal(H @ m, S).logpdf(zs), rel=1e-10)
+        want = post_mean + np.linalg.cholesky(post_cov) @ z[i]
+        np.testing.assert_allclose(new[0, i], want, rtol=1e-9, atol=1e-12)
+
+
+def test_the_kernel_update_of_stereo_points_and_bearings_is_each_components_ekf_update():
+    """Mixed observations in the order a rig reports them (two stereo points, a bearing from an
+    offset camera, another stereo point): each component's update must be the observations' EKF
+    updates one at a time (numpy.linalg, the bearing linearised at the component's current centre
+    with models.bearing_jacobian), its log-likelihood the sum of their predictive densities."""
+    from gazefg.models import bearing, bearing_jacobian, wrap_angle
+
+    rng = np.random.default_rng(11)
+    M = 25
+    pts = rng.normal([1.6, 0.4], 0.3, (2, M, 2))
+    lw = rng.normal(0.0, 0.5, (2, M))
+    lw -= np.log(np.exp(lw).sum(axis=1, keepdims=True))
+    origin = np.array([0.0, 0.15])
+    stereo_covs = [np.diag([0.01, 0.02]), np.array([[0.02, 0.006], [0.006, 0.01]]), np.diag([0.03, 0.01])]
+    obs = [Observation(0, "stereo", rng.normal([1.6, 0.4], 0.1), stereo_covs[0], (0, 1)),
+           Observation(0, "stereo", rng.normal([1.6, 0.4], 0.1), stereo_covs[1], (1, 2)),
+           Observation(0, "bearing", np.array([0.3]), np.array([[1e-4]]), (0,), origin),
+           Observation(0, "stereo", rng.normal([1.6, 0.4], 0.1), stereo_covs[2], (0, 2))]
+    new, ll = kernel_update(pts, lw, obs, np.random.default_rng(9))
+    z = np.random.default_rng(9).standard_normal((2, M, 2))
+    h2 = silverman_h2(M)
+    mean, cov = weighted_moments(np.exp(lw), pts)
+    a = math.sqrt(1.0 - h2)
+    for b in range(2):
+        for i in range(M):
+            m, C, want_ll = a * pts[b, i] + (1.0 - a) * mean[b], h2 * cov[b], 0.0
+            for o in obs:
+                if o.kind == "stereo":
+                    H, innovation = np.eye(2), o.value - m
+                else:
+                    H = bearing_jacobian(m, o.origin)  # (1, 2)
+                    innovation = wrap_angle(o.value - bearing(m, o.origin))
+                S = H @ C @ H.T + o.noise
+                want_ll += multivariate_normal(np.zeros(len(innovation)), S).logpdf(innovation)
+                gain = C @ H.T @ np.linalg.inv(S)
+                m, C = m + gain @ innovation, C - gain @ H @ C
+            assert ll[b, i] == pytest.approx(want_ll, rel=1e-9)
+            want = m + np.linalg.cholesky(0.5 * (C + C.T) + 1e-8 * np.eye(2)) @ z[b, i]
+            np.testing.assert_allclose(new[b, i], want, rtol=1e-9, atol=1e-11)

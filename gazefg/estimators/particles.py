@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from itertools import groupby
 from typing import Annotated
 
 import numpy as np
@@ -53,12 +54,16 @@ from ..reward import landmark_information_gains
 from ..reward.particles import particle_information_gains
 from ..rig import Look, Rig
 from ..schema import Check, Positive, Probability, checked, one_of
-from ..sensing import DETECTION_FLOOR, detection_log_likelihood, outcome_log_likelihood
+from ..sensing import (
+    DETECTION_FLOOR,
+    combine_stereo,
+    detection_log_likelihood,
+    measurement_log_likelihood,
+)
 from ..types import Control, Observation
 
 __all__ = ["Fraction", "ParticleBelief", "ParticleSets", "Particles", "kernel_update", "needs_kernel_update",
-           "outcomes_to_weigh",
-           "silverman_h2", "systematic_indices"]
+           "cholesky_2x2", "outcomes_to_weigh", "silverman_h2", "systematic_indices", "weighted_moments"]
 
 #: a share in (0, 1]: resampling thresholds
 Fraction = Annotated[float, Check(gt=0, le=1)]
@@ -106,12 +111,7 @@ class ParticleSets:
     def moments(self, rows: Sequence[int] | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """Weighted means (L, 2) and covariances (L, 2, 2) of some sets (all by default), with
         :data:`COV_FLOOR_M2` on the diagonal."""
-        w = np.exp(self.log_weights[rows])
-        x = self.points[rows]
-        mean = np.einsum("lm,lmd->ld", w, x)
-        d = x - mean[:, None, :]
-        cov = np.einsum("lm,lmd,lme->lde", w, d, d) + COV_FLOOR_M2 * np.eye(2)
-        return mean, cov
+        return weighted_moments(np.exp(self.log_weights[rows]), self.points[rows])
 
     def normalise(self, rows: np.ndarray | slice = slice(None)) -> None:
         lw = self.log_weights[rows]
@@ -127,12 +127,34 @@ class ParticleSets:
         if len(rows) == 0:
             return
         M = self.points.shape[1]
-        _, cov = self.moments(rows)
-        index = systematic_indices(np.exp(self.log_weights[rows]), rng)
-        chosen = np.take_along_axis(self.points[rows], index[..., None], axis=1)
-        kernel = np.linalg.cholesky(silverman_h2(M) * cov)
+        w = np.exp(self.log_weights[rows])
+        _, cov = weighted_moments(w, self.points[rows])
+        index = systematic_indices(w, rng)
+        chosen = self.points[rows[:, None], index]
+        kernel = cholesky_2x2(silverman_h2(M) * cov)
         self.points[rows] = chosen + rng.standard_normal(chosen.shape) @ kernel.swapaxes(-1, -2)
         self.log_weights[rows] = -math.log(M)
+
+
+def weighted_moments(weights: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Means (..., 2) and covariances (..., 2, 2) of point sets (..., M, 2) under normalised
+    ``weights`` (..., M), with :data:`COV_FLOOR_M2` on the diagonal."""
+    mean = np.matmul(weights[..., None, :], points)[..., 0, :]
+    d = points - mean[..., None, :]
+    cov = np.matmul(d.swapaxes(-1, -2) * weights[..., None, :], d)
+    cov[..., 0, 0] += COV_FLOOR_M2
+    cov[..., 1, 1] += COV_FLOOR_M2
+    return mean, cov
+
+
+def cholesky_2x2(cov: np.ndarray) -> np.ndarray:
+    """The lower Cholesky factors (..., 2, 2) of positive definite (..., 2, 2) matrices, written out
+    (numpy.linalg's per-call cost is most of it for a few 2 × 2 matrices)."""
+    out = np.zeros(cov.shape)
+    out[..., 0, 0] = l00 = np.sqrt(cov[..., 0, 0])
+    out[..., 1, 0] = l10 = cov[..., 1, 0] / l00
+    out[..., 1, 1] = np.sqrt(cov[..., 1, 1] - l10 * l10)
+    return out
 
 
 def outcomes_to_weigh(observations: Sequence[Observation], look: Look | None,
@@ -186,37 +208,46 @@ def kernel_update(points: np.ndarray, log_weights: np.ndarray, observations: Seq
     """
     B, M, _ = points.shape
     h2 = silverman_h2(M)
-    w = np.exp(log_weights)
-    mean = np.einsum("bm,bmd->bd", w, points)
-    d = points - mean[:, None]
-    cov = np.einsum("bm,bmd,bme->bde", w, d, d) + COV_FLOOR_M2 * np.eye(2)
+    mean, cov = weighted_moments(np.exp(log_weights), points)
     a = math.sqrt(1.0 - h2)
-    m = a * points + (1.0 - a) * mean[:, None]
-    C = np.broadcast_to(h2 * cov[:, None], (B, M, 2, 2)).copy()
+    m0, m1 = (a * points[..., i] + (1.0 - a) * mean[:, None, i] for i in range(2))  # centres, (B, M)
+    # each component's covariance C = [[c00, c01], [c01, c11]], (B, 1) until a bearing makes it (B, M)
+    c00, c01, c11 = (h2 * cov[:, i, j, None] for i, j in ((0, 0), (0, 1), (1, 1)))
     ll = np.zeros((B, M))
-    for obs in observations:
-        if obs.kind == "stereo":
-            S = C + obs.noise
-            innovation = obs.value - m
-            S_inv = np.linalg.inv(S)
-            ll -= 0.5 * (np.einsum("bmd,bmde,bme->bm", innovation, S_inv, innovation)
-                         + np.log(np.linalg.det(S)) + 2.0 * math.log(2.0 * math.pi))
-            K = C @ S_inv
-            m = m + np.einsum("bmde,bme->bmd", K, innovation)
-            C = C - K @ C
-        else:
-            dd = m - obs.origin
-            r2 = np.maximum(np.einsum("bmd,bmd->bm", dd, dd), 1e-12)
-            J = np.stack((-dd[..., 1], dd[..., 0]), axis=-1) / r2[..., None]  # d bearing / d x, (B, M, 2)
-            CJ = np.einsum("bmde,bme->bmd", C, J)
-            S = np.einsum("bmd,bmd->bm", J, CJ) + obs.noise[0, 0]
-            innovation = wrap_angle(obs.value[0] - np.arctan2(dd[..., 1], dd[..., 0]))
+    for kind, run in groupby(observations, key=lambda o: o.kind):
+        if kind == "stereo":  # consecutive stereo points as one; H = I: S = C + R, K = C S⁻¹
+            obs = combine_stereo(list(run))
+            ll += obs.log_factor
+            r00, r01, r11 = obs.noise[0, 0], 0.5 * (obs.noise[0, 1] + obs.noise[1, 0]), obs.noise[1, 1]
+            s00, s01, s11 = c00 + r00, c01 + r01, c11 + r11
+            det = s00 * s11 - s01 * s01
+            v0, v1 = obs.value[0] - m0, obs.value[1] - m1
+            ll -= 0.5 * ((s11 * v0 * v0 - 2.0 * s01 * v0 * v1 + s00 * v1 * v1) / det + np.log(det)
+                         + 2.0 * math.log(2.0 * math.pi))
+            k00, k01 = (c00 * s11 - c01 * s01) / det, (c01 * s00 - c00 * s01) / det
+            k10, k11 = (c01 * s11 - c11 * s01) / det, (c11 * s00 - c01 * s01) / det
+            m0, m1 = m0 + k00 * v0 + k01 * v1, m1 + k10 * v0 + k11 * v1
+            c00, c01, c11 = c00 - (k00 * c00 + k01 * c01), c01 - (k00 * c01 + k01 * c11), c11 - (k10 * c01 + k11 * c11)
+            continue
+        for obs in run:  # H = J, each bearing's Jacobian at the component's centre
+            d0, d1 = m0 - obs.origin[0], m1 - obs.origin[1]
+            r2 = np.maximum(d0 * d0 + d1 * d1, 1e-12)
+            j0, j1 = -d1 / r2, d0 / r2
+            cj0, cj1 = c00 * j0 + c01 * j1, c01 * j0 + c11 * j1  # C Jᵀ
+            S = j0 * cj0 + j1 * cj1 + obs.noise[0, 0]
+            innovation = wrap_angle(obs.value[0] - np.arctan2(d1, d0))
             ll -= 0.5 * (innovation**2 / S + np.log(2.0 * math.pi * S))
-            K = CJ / S[..., None]
-            m = m + K * innovation[..., None]
-            C = C - np.einsum("bmd,bme->bmde", K, CJ)
-    C = 0.5 * (C + C.swapaxes(-1, -2)) + COV_FLOOR_M2 * np.eye(2)
-    new = m + np.einsum("bmde,bme->bmd", np.linalg.cholesky(C), rng.standard_normal((B, M, 2)))
+            k0, k1 = cj0 / S, cj1 / S
+            m0, m1 = m0 + k0 * innovation, m1 + k1 * innovation
+            c00, c01, c11 = c00 - k0 * cj0, c01 - k0 * cj1, c11 - k1 * cj1
+    # a draw from each component's posterior N(m, C + floor·I), through C's Cholesky factor
+    l00 = np.sqrt(c00 + COV_FLOOR_M2)
+    l10 = c01 / l00
+    l11 = np.sqrt(np.maximum(c11 + COV_FLOOR_M2 - l10 * l10, 0.0))
+    z = rng.standard_normal((B, M, 2))
+    new = np.empty((B, M, 2))
+    new[..., 0] = m0 + l00 * z[..., 0]
+    new[..., 1] = m1 + l10 * z[..., 0] + l11 * z[..., 1]
     return new, ll
 
 
@@ -286,44 +317,61 @@ class ParticleBelief(BeliefBase):
     def update(self, observations: Sequence[Observation], look: Look | None = None) -> None:
         by_landmark, rows = outcomes_to_weigh(observations, look, self.n_landmarks)
         sets = self._sets
+        rows = np.asarray(rows, dtype=int)
+        seen = np.isin(rows, list(by_landmark))
+        detection = None  # log(1 − π) of the detected landmarks' particles, log π of the others, (R, M)
+        if look is not None:
+            p = look.detection_probability(sets.points[rows])  # every weighed landmark's, once (R, M, C)
+            missed = np.flatnonzero(~seen)
+            w_miss = (np.exp(sets.log_weights[rows[missed]]) * np.prod(1.0 - p[missed], axis=-1)).sum(axis=-1)
+            for r in missed[w_miss < DETECTION_FLOOR]:  # not seen, and the belief was all but sure to see it
+                self._spread(rows[r])
+                p[r] = look.detection_probability(sets.points[rows[r]])
+            detection = detection_log_likelihood(sets.points[rows], seen, look, p=p)
         touched = []
-        for j in rows:
-            seen = by_landmark.get(j, [])
-            if seen:
-                self._recover_from_observation(j, seen)
-            elif self._miss_was_all_but_impossible(j, look):
-                self._spread(j)
-            ll = outcome_log_likelihood(sets.points[j], seen, look)
-            if seen and needs_kernel_update(sets.log_weights[j][None], ll[None], self.kernel_below):
-                moved, kernel_ll = kernel_update(sets.points[j][None], sets.log_weights[j][None], seen, self._rng)
-                ll = kernel_ll[0] + detection_log_likelihood(sets.points[j], True, look)
+        for r in np.flatnonzero(seen):  # the detected landmarks, in order (they may draw random numbers)
+            j, obs = rows[r], by_landmark[rows[r]]
+            measured = measurement_log_likelihood(sets.points[j], obs)
+            if self._recover_from_observation(j, obs, measured):
+                measured = measurement_log_likelihood(sets.points[j], obs)
+                if look is not None:
+                    detection[r] = detection_log_likelihood(sets.points[j], True, look)
+            ll = measured if detection is None else measured + detection[r]  # outcome_log_likelihood
+            if needs_kernel_update(sets.log_weights[j][None], ll[None], self.kernel_below):
+                moved, kernel_ll = kernel_update(sets.points[j][None], sets.log_weights[j][None], obs, self._rng)
+                ll = kernel_ll[0] if detection is None else kernel_ll[0] + detection[r]
                 sets.points[j] = moved[0]
-            if not seen and not np.any(ll - ll.max() < -1e-12):
-                continue  # the look could not tell the particles apart: nothing learnt
             sets.log_weights[j] += ll
             touched.append(j)
+        if detection is not None and not seen.all():  # the non-detections, all at once
+            ll = detection[~seen]
+            told = np.any(ll - ll.max(axis=-1, keepdims=True) < -1e-12, axis=-1)  # else nothing learnt
+            sets.log_weights[rows[~seen][told]] += ll[told]
+            touched.extend(rows[~seen][told].tolist())
         if not touched:
             return
-        sets.normalise(np.array(touched))
-        low = [j for j in touched if sets.effective_size()[j] < self.resample_below * self.particles]
-        sets.resample(np.array(low, dtype=int), self._rng)
+        touched = np.sort(touched)
+        sets.normalise(touched)
+        sets.resample(touched[sets.effective_size()[touched] < self.resample_below * self.particles], self._rng)
 
-    def _recover_from_observation(self, j: int, observations: Sequence[Observation]) -> None:
-        """Redraw half the particles of landmark j from the observation if it lies far from all of them."""
+    def _recover_from_observation(self, j: int, observations: Sequence[Observation], measured: np.ndarray) -> bool:
+        """Redraw half the particles of landmark j from the observation if it lies far from all of
+        them (``measured``: the observations' log-likelihood of each particle); whether it did."""
         pts = self._sets.points[j]
+        if -2.0 * measured.max() <= self.recovery_sigma**2:
+            # Σ_k m²_k at the best particle bounds every observation's own m²_k there: none is far
+            return False
         worst = []
         for obs in observations:
             if obs.kind == "stereo":
-                d = obs.value - pts
-                info = np.linalg.inv(obs.noise)
-                m2 = np.einsum("md,de,me->m", d, info, d)
+                m2 = -2.0 * measurement_log_likelihood(pts, [obs])  # (z − x)ᵀR⁻¹(z − x)
             else:
                 dd = pts - obs.origin
                 r = (obs.value[0] - np.arctan2(dd[:, 1], dd[:, 0]) + np.pi) % (2 * np.pi) - np.pi
                 m2 = r**2 / obs.noise[0, 0]
             worst.append(m2.min())
         if max(worst) <= self.recovery_sigma**2:
-            return
+            return False
         M = self.particles
         half = self._rng.permutation(M)[: M // 2]
         obs = observations[0]
@@ -335,12 +383,7 @@ class ParticleBelief(BeliefBase):
             fresh = obs.origin + ranges[:, None] * np.column_stack((np.cos(beta), np.sin(beta)))
         pts[half] = fresh
         self._sets.log_weights[j] = -math.log(M)
-
-    def _miss_was_all_but_impossible(self, j: int, look: Look | None) -> bool:
-        if look is None:
-            return False
-        miss = look.miss_probability(self._sets.points[j])
-        return float(np.exp(self._sets.log_weights[j]) @ miss) < DETECTION_FLOOR
+        return True
 
     def _spread(self, j: int) -> None:
         mean, _ = self._sets.moments([j])
