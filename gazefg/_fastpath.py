@@ -55,6 +55,11 @@ rounding unless said otherwise):
     ``tests/test_step_floats.py::test_the_visit_tracker_is_segment_distance_within_the_radius``.
 ``shallow_copy``
     ``copy.copy`` of a plain object — ``tests/test_fastpath.py::test_shallow_copy_is_copy_copy``.
+``combined_stereo``
+    n stereo points of one landmark as one, ``Π_k N(z_k; x, R_k) = N(ẑ; x, A⁻¹)·exp(log_factor)``
+    (``sensing.combine_stereo``, the particle beliefs' step) — the stacked numpy form in
+    ``tests/test_fastpath.py::test_combined_stereo_is_the_stacked_form``, scipy's densities in
+    ``tests/test_particle_kernels.py::test_several_stereo_points_are_one_with_the_same_likelihood``.
 
 A landmark's state here is ``(x, y, P₀₀, P₀₁, P₁₀, P₁₁)``: its mean (m) and covariance (m²) as six
 floats, robot frame. Nothing here imports gazefg: the module sits under every layer that uses it.
@@ -377,3 +382,30 @@ def shallow_copy(obj):
     twin = object.__new__(type(obj))
     twin.__dict__.update(obj.__dict__)
     return twin
+
+
+# --- the particle beliefs' step ---------------------------------------------------------------------
+def combined_stereo(values: Iterable[Sequence[float]], noises: Iterable[Matrix2]
+                    ) -> tuple[tuple[float, float], Matrix2, float, float]:
+    """Stereo points z_k (m) with noises R_k (m², nested floats) of one landmark as one: the
+    information-weighted mean ẑ = A⁻¹ Σ_k R_k⁻¹ z_k, its noise A⁻¹ = (Σ_k R_k⁻¹)⁻¹, the points'
+    scatter s = Σ_k z_kᵀR_k⁻¹z_k − ẑᵀAẑ ≥ 0 about it, and log_factor =
+    −½ s − (n − 1) log 2π − ½ (log det A + Σ_k log det R_k), nats (each R_k's off-diagonal taken as
+    the mean of its two entries)."""
+    a00 = a01 = a11 = b0 = b1 = quadratic = log_det_r = 0.0
+    n = 0
+    for (z0, z1), ((r00, r01), (r10, r11)) in zip(values, noises):
+        r01 = 0.5 * (r01 + r10)
+        det = r00 * r11 - r01 * r01
+        i00, i01, i11 = r11 / det, -r01 / det, r00 / det  # R⁻¹
+        a00, a01, a11 = a00 + i00, a01 + i01, a11 + i11
+        b0, b1 = b0 + i00 * z0 + i01 * z1, b1 + i01 * z0 + i11 * z1
+        quadratic += i00 * z0 * z0 + 2.0 * i01 * z0 * z1 + i11 * z1 * z1
+        log_det_r += math.log(det)
+        n += 1
+    det_a = a00 * a11 - a01 * a01
+    n00, n01, n11 = a11 / det_a, -a01 / det_a, a00 / det_a  # A⁻¹
+    z0, z1 = n00 * b0 + n01 * b1, n01 * b0 + n11 * b1
+    scatter = max(quadratic - (z0 * b0 + z1 * b1), 0.0)
+    log_factor = -0.5 * scatter - (n - 1) * math.log(_TWO_PI) - 0.5 * (math.log(det_a) + log_det_r)
+    return (z0, z1), ((n00, n01), (n01, n11)), scatter, log_factor

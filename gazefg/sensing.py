@@ -25,12 +25,12 @@ hypotheses of one outcome only.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
 
+from ._fastpath import combined_stereo
 from .models import wrap_angle
 from .rig import Look, Rig
 from .types import Observation
@@ -87,20 +87,13 @@ class CombinedStereo(NamedTuple):
 def combine_stereo(observations: Sequence[Observation]) -> CombinedStereo:
     """n stereo points of one landmark as one measurement with the same likelihood in x:
     Π_k N(z_k; x, R_k) = N(ẑ; x, A⁻¹) · exp(log_factor). A Kalman update with (ẑ, A⁻¹) is the n
-    updates in turn (H = I for all of them), in one pass over the hypotheses. One point is itself."""
+    updates in turn (H = I for all of them), in one pass over the hypotheses. One point is itself.
+    Written out on floats (``_fastpath.combined_stereo``): a step combines a few points a landmark."""
     if len(observations) == 1:
         return CombinedStereo(observations[0].value, observations[0].noise, 0.0, 0.0)
-    z = np.array([obs.value for obs in observations])  # (n, 2)
-    R = np.array([obs.noise for obs in observations])  # (n, 2, 2)
-    info = np.linalg.inv(R)
-    A = info.sum(axis=0)
-    b = np.einsum("kde,ke->d", info, z)  # Σ_k R_k⁻¹ z_k
-    noise = np.linalg.inv(A)
-    value = noise @ b
-    scatter = max(float(np.einsum("kd,kde,ke->", z, info, z) - value @ b), 0.0)
-    log_factor = (-0.5 * scatter - (len(observations) - 1) * math.log(2.0 * math.pi)
-                  - 0.5 * (math.log(np.linalg.det(A)) + float(np.log(np.linalg.det(R)).sum())))
-    return CombinedStereo(value, noise, scatter, log_factor)
+    value, noise, scatter, log_factor = combined_stereo([obs.value.tolist() for obs in observations],
+                                                        [obs.noise.tolist() for obs in observations])
+    return CombinedStereo(np.array(value), np.array(noise), scatter, log_factor)
 
 
 def measurement_log_likelihood(points: np.ndarray, observations: Sequence[Observation]) -> np.ndarray:

@@ -117,3 +117,24 @@ def test_shallow_copy_is_copy_copy():
     twin, reference = fast.shallow_copy(thing), copy.copy(thing)
     assert type(twin) is Thing and twin.__dict__ == reference.__dict__ and twin is not thing
     assert twin.items is thing.items  # shallow, as copy.copy
+
+
+def test_combined_stereo_is_the_stacked_form():
+    """n stereo points as one, against the same quantities in stacked numpy (numpy.linalg's inverses
+    and determinants): ẑ = A⁻¹ Σ R_k⁻¹ z_k, A⁻¹, the scatter Σ z_kᵀR_k⁻¹z_k − ẑᵀAẑ, the log factor."""
+    rng = np.random.default_rng(12)
+    for n in (2, 3, 5):
+        z = rng.normal([1.5, 0.3], 0.2, (n, 2))
+        R = np.array([_covariance(rng, 0.1) for _ in range(n)])
+        info = np.linalg.inv(R)
+        A = info.sum(axis=0)
+        noise = np.linalg.inv(A)
+        value = noise @ np.einsum("kde,ke->d", info, z)
+        scatter = np.einsum("kd,kde,ke->", z, info, z) - value @ A @ value
+        log_factor = (-0.5 * scatter - (n - 1) * np.log(2 * np.pi)
+                      - 0.5 * (np.log(np.linalg.det(A)) + np.log(np.linalg.det(R)).sum()))
+        got_value, got_noise, got_scatter, got_log_factor = fast.combined_stereo(z.tolist(), R.tolist())
+        np.testing.assert_allclose(got_value, value, rtol=1e-12)
+        np.testing.assert_allclose(got_noise, noise, rtol=1e-12)
+        assert got_scatter == pytest.approx(scatter, rel=1e-9, abs=1e-9)
+        assert got_log_factor == pytest.approx(log_factor, rel=1e-9, abs=1e-9)
