@@ -10,10 +10,16 @@ In one run and under the same load, medians of this thread's CPU time with one B
   the same for ``particles-joint`` (its 512-point marginal);
 - **a ``lookahead`` decision** at the horizon the search study ships (see ``studies/search.toml``), on
   both particle beliefs, against the myopic decision of the same belief;
-- **one estimator step** (predict + update with the step's look, N = 4 landmarks: a stereo point of
-  one, the non-detection of the others) of ``particles`` and ``particles-joint``, against the EKF's.
+- **one estimator step** (update with the step's look, then predict; N = 4 landmarks) of
+  ``particles`` and ``particles-joint``, against the EKF's: with what the world sees after 24 steps
+  in mode a (three stereo pairs of one landmark, the non-detection of the others), and a *recovery
+  step* with the view from the course's start, which no particle explains (half a set redrawn);
+- **start-up**: the CPU seconds of importing the MI's compiled kernel (numba) in a fresh interpreter,
+  with an empty numba cache (compiled) and again (loaded from that cache), against importing the
+  estimators alone.
 
-The beliefs are the prior-off scenario's prior after 20 steps of driving with a few observations.
+The beliefs are the prior-off scenario's prior after 20 (24 for the step) steps of driving with a few
+observations.
 Targets: myopic decision ≤ 3 ms and ≥ 30× the loop; lookahead ≤ 100 ms; particles step ≤ 1 ms.
 
     python bench/search.py [--json FILE] [--quick]
@@ -27,6 +33,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: CPU time = t
 
 import argparse  # noqa: E402
 import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 import tomllib  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -58,8 +67,9 @@ def median_ms(fn, repeats: int) -> float:
     return 1e3 * statistics.median(times)
 
 
-def driven_belief(config, name: str, params: dict, seed: int = 3):
-    """``name``'s belief of prior-off after 20 steps: the world's observations in mode a, b, … in turn."""
+def driven_belief(config, name: str, params: dict, seed: int = 3, steps: int = 20):
+    """``name``'s belief of prior-off after ``steps`` steps (the world's observations in mode a, b, …
+    in turn), its rig, and what the world then sees in mode a."""
     scenario = config.scenario("prior-off")
     rig = config.build_rig()
     world = config.make_world(scenario, rig)
@@ -67,12 +77,30 @@ def driven_belief(config, name: str, params: dict, seed: int = 3):
     belief = make_estimator(name, means, covs, control_cov=config.motion.control_cov,
                             rng=np.random.default_rng(seed), **params)
     world.reset(seed)
-    for t in range(20):
+    for t in range(steps):
         gaze = rig.gazes[t % len(rig.mode_names)]
         belief.update(world.observe(gaze), Look(rig, gaze))
         belief.predict(world.apply(CONTROL, gaze), 1.0)
+    observations = world.observe(rig.gaze("a"))
     world.close()
-    return belief, rig
+    return belief, rig, observations
+
+
+def start_up_seconds() -> dict[str, float]:
+    """CPU seconds (this process and its children) of importing the MI's compiled kernel in a fresh
+    interpreter: once with an empty numba cache (the compilation a fresh checkout pays once), then
+    again (loading it from that cache, what every later process pays), and the bare import of the
+    package for comparison."""
+    code = ("import time; t = time.process_time(); import {m}; print(time.process_time() - t)")
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for key, module in (("package_import_s", "gazefg.estimators"), ("kernel_compile_s", "gazefg.reward._particle_kl"),
+                            ("kernel_cached_s", "gazefg.reward._particle_kl")):
+            run = subprocess.run([sys.executable, "-c", code.format(m=module)], env=env, check=True,
+                                 capture_output=True, text=True)
+            out[key] = float(run.stdout.strip())
+    return out
 
 
 def straightforward_choose(belief, rig, samples: int, rng, weights: RewardWeights):
@@ -102,7 +130,7 @@ def main() -> None:
 
     print(f"myopic decision, K = 32, CPU time: {'estimator':>16} {'vectorised [ms]':>16} {'per-draw loop [ms]':>19} {'ratio':>7}")
     for name, params in estimators.items():
-        belief, rig = driven_belief(config, name, params)
+        belief, rig, _ = driven_belief(config, name, params)
         policy = make_policy("active", rig, samples=32)
         policy.reset(np.random.default_rng(0))
         rng = np.random.default_rng(1)
@@ -116,7 +144,7 @@ def main() -> None:
 
     print(f"lookahead decision ({lookahead_params}), CPU time: {'estimator':>16} {'lookahead [ms]':>15} {'myopic [ms]':>12}")
     for name, params in estimators.items():
-        belief, rig = driven_belief(config, name, params)
+        belief, rig, _ = driven_belief(config, name, params)
         navigator = Navigator(4, **search["navigation"])
         planner = make_policy("lookahead", rig, **lookahead_params)
         myopic = make_policy("active", rig, **{k: v for k, v in lookahead_params.items()
@@ -128,25 +156,34 @@ def main() -> None:
         results["lookahead"][name] = {"lookahead_ms": plan, "myopic_ms": one}
         print(f"{'':60}{name:>16} {plan:>15.1f} {one:>12.2f}")
 
-    print(f"one step (predict + update, N = 4), CPU time: {'estimator':>16} {'step [ms]':>10}")
+    print(f"one step (update with the look + predict, N = 4), CPU time: {'estimator':>16} {'step [ms]':>10} "
+          f"{'recovery step [ms]':>19}")
     for name, params in {"ekf": {}, **estimators}.items():
-        belief, rig = driven_belief(config, name, params)
+        # after 24 steps mode a sees the fourth landmark in all three cameras (three stereo pairs), the
+        # others not; the world's view at its start, 24 steps away from the belief, no particle explains
+        belief, rig, observations = driven_belief(config, name, params, steps=24)
         look = Look(rig, rig.gaze("a"))
-        obs = config.make_world(config.scenario("prior-off"), rig)
-        obs.reset(5)
-        observations = obs.observe(rig.gaze("a"))
-        obs.close()
+        start = config.make_world(config.scenario("prior-off"), rig)
+        start.reset(5)
+        far = start.observe(rig.gaze("a"))
+        start.close()
 
-        def step():
+        def step(obs):
             b = belief.copy()
+            b.update(obs, look)
             b.predict(CONTROL, 1.0)
-            b.update(observations, look)
             b.landmarks()
 
         copy_only = median_ms(lambda: belief.copy(), 200 // reps)
-        t = median_ms(step, 100 // reps) - copy_only
-        results["step"][name] = {"step_ms": t}
-        print(f"{'':47}{name:>16} {t:>10.3f}")
+        t = median_ms(lambda: step(observations), 100 // reps) - copy_only
+        t_far = median_ms(lambda: step(far), 100 // reps) - copy_only
+        results["step"][name] = {"step_ms": t, "recovery_step_ms": t_far,
+                                 "observed": [[o.landmark, o.kind] for o in observations]}
+        print(f"{'':59}{name:>16} {t:>10.3f} {t_far:>19.3f}")
+
+    results["start_up"] = start_up_seconds()
+    print("start-up, CPU seconds: import gazefg.estimators {package_import_s:.2f}, the MI kernel compiled "
+          "{kernel_compile_s:.2f}, loaded from its cache {kernel_cached_s:.2f}".format(**results["start_up"]))
     write_json(args.json, results)
 
 
