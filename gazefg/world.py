@@ -29,7 +29,7 @@ def segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nda
     ab = np.asarray(b, dtype=float) - a
     length2 = np.einsum("...i,...i->...", ab, ab)
     along = np.einsum("...i,...i->...", points - a, ab)  # 0 where the segment has no length
-    s = np.minimum(np.maximum(along / np.where(length2 > 0.0, length2, 1.0), 0.0), 1.0)  # np.clip, faster
+    s = np.minimum(np.maximum(along / np.where(length2 > 0.0, length2, 1.0), 0.0), 1.0)  # clip to [0, 1]
     gap = points - (a + s[..., None] * ab)
     return np.hypot(gap[..., 0], gap[..., 1])
 

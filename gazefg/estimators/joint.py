@@ -27,6 +27,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .._fastpath import shallow_copy
 from ..belief import BeliefBase, check_scored
 from ..errors import EstimatorError
 from ..models import (
@@ -167,8 +168,8 @@ def robot_frame_moments(pose: np.ndarray, pose_cov: np.ndarray, means: np.ndarra
 def robot_frame_marginals(pose: np.ndarray, pose_cov: np.ndarray, means: np.ndarray, cross: np.ndarray,
                           diagonal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each landmark's own robot-frame Gaussian: the diagonal blocks of :func:`robot_frame_moments`,
-    O(N), written out per component on (N,) arrays (numpy's batched 2 × 3 products cost ten times
-    more on arrays this shape).
+    O(N), written out per component on (N,) arrays (cheaper than numpy's batched 2 × 3 products on
+    arrays this shape: docs/scale.md).
 
     Args:
         pose, pose_cov, means, cross: as for :func:`robot_frame_moments`, N landmarks.
@@ -258,8 +259,7 @@ class JointGaussian:
 
     def twin(self) -> JointGaussian:
         """An independent copy, O(1): the shared arrays are never written."""
-        new = object.__new__(JointGaussian)
-        new.__dict__.update(self.__dict__)
+        new = shallow_copy(self)
         new.pose, new.pose_cov, new.lift = self.pose.copy(), self.pose_cov.copy(), self.lift.copy()
         self._holders.add(new)
         return new

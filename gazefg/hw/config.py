@@ -512,7 +512,7 @@ speed = 0.1                     # m/s
 detector = "markers"            # or "none": a dry run on the priors
 marker = "qr"                   # or "aruco" (DICT_4X4_50, ids 0-49)
 marker_size_m = 0.30            # side of the printed code without its quiet zone (a range check in the log)
-detect_width_px = 1024          # detect on frames downscaled to this width (2048 px cameras: 3× faster)
+detect_width_px = 1024          # detect on frames downscaled to this width (for 2048 px cameras: docs/benchmarks.md)
 bearing_sigma_deg = 0.1         # one camera's bearing noise: pan resolution, calibration, detection
 
 [cameras]

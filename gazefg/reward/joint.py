@@ -182,7 +182,7 @@ def joint_kl_samples(
 
     # 3. One posterior covariance per distinct pattern of observation sets over the seen landmarks.
     pattern = np.ascontiguousarray(hyp.column[seen].reshape(s, -1).T, dtype=np.int8)  # (K·M, s); 0 = nothing
-    # Rows as opaque byte strings: np.unique on them is much faster than np.unique(axis=0).
+    # Rows as opaque byte strings, so np.unique compares whole rows at once.
     _, first, which = np.unique(pattern.view(np.dtype((np.void, s))).reshape(-1), return_index=True,
                                 return_inverse=True)
     patterns, which = pattern[first].astype(np.intp), which.reshape(-1)

@@ -176,7 +176,7 @@ def draw_positions(means: np.ndarray, covs: np.ndarray, n_modes: int, samples: i
     """K independent draws per landmark and mode from N(μ, Σ): shape (L, K, M, 2); ``shared``: K draws
     per landmark, the same for every mode (common random numbers)."""
     L = len(means)
-    factors = np.array([cholesky(c) for c in covs.tolist()]).swapaxes(-1, -2).copy()  # Lᵀ, contiguous: faster
+    factors = np.array([cholesky(c) for c in covs.tolist()]).swapaxes(-1, -2).copy()  # Lᵀ, contiguous
     draws = rng.standard_normal((L, samples * (1 if shared else n_modes), 2)) @ factors
     draws += means[:, None, :]
     if shared:

@@ -201,8 +201,8 @@ class BulletWorld:
         noise_sigma: Gaussian pixel noise (σ, grey levels of 255); 0 = none.
         floor: how the ground looks: ``"plain"`` (uniform grey, painted into the pixels where the
             renderer drew nothing and the view ray points down — what a flat, evenly lit plane
-            renders as, without its cost), ``"mesh"`` (the same plane as rendered geometry: three
-            to four times slower at 640×480) or ``"none"`` (invisible).
+            renders as, without its cost), ``"mesh"`` (the same plane as rendered geometry, at the
+            cost of rendering it: docs/bullet.md) or ``"none"`` (invisible).
         distractors: number of plain boxes and cylinders placed off the path at each reset.
         bearing_sigma_deg: the bearing noise the observations declare to the estimator, deg.
         physics_hz: physics steps per second.
