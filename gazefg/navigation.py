@@ -32,6 +32,7 @@ from typing import Annotated
 
 import numpy as np
 
+from ._fastpath import shallow_copy
 from .belief import Belief
 from .models import transition
 from .rig import Look
@@ -164,8 +165,7 @@ class Navigator:
 
     def copy(self) -> Navigator:
         """An independent copy (a planner's what-if: driving the copy never moves this one)."""
-        new = object.__new__(type(self))
-        new.__dict__.update(self.__dict__)
+        new = shallow_copy(self)
         new._start, new._since_seen, new.given_up = self._start.copy(), self._since_seen.copy(), list(self.given_up)
         new._looks_since_seen = self._looks_since_seen.copy()
         return new
