@@ -41,6 +41,7 @@ from typing import Annotated
 
 import numpy as np
 
+from .._fastpath import shallow_copy
 from ..belief import BeliefBase, as_prior, check_control_cov, check_landmarks, check_scored
 from ..models import (
     PAPER_CONTROL_COV,
@@ -424,8 +425,7 @@ class ParticleBelief(BeliefBase):
         return particle_information_gains(self._sets.points[rows], self._sets.log_weights[rows], rig, samples, rng)
 
     def copy(self) -> ParticleBelief:
-        new = object.__new__(type(self))
-        new.__dict__.update(self.__dict__)
+        new = shallow_copy(self)
         new._sets = self._sets.copy()
         # The copy draws the same random numbers the original would: a what-if copy predicted with the
         # control about to be applied is then the prediction the live belief will make.

@@ -41,6 +41,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .._fastpath import shallow_copy
 from ..belief import BeliefBase, as_prior, check_control_cov, check_scored
 from ..models import PAPER_CONTROL_COV, control_noise_root, effective_control_cov, gaussian_entropy
 from ..reward.particles import particle_information_gains
@@ -307,8 +308,7 @@ class JointParticleBelief(BeliefBase):
         return particle_information_gains(points, np.log(weights), rig, samples, rng)
 
     def copy(self) -> JointParticleBelief:
-        new = object.__new__(type(self))
-        new.__dict__.update(self.__dict__)
+        new = shallow_copy(self)
         for name in ("_poses", "_log_pose_w", "_points", "_log_w"):
             setattr(new, name, getattr(self, name).copy())
         new._local = None if self._local is None else self._local  # read-only: replaced, never written
