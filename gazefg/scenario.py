@@ -86,7 +86,7 @@ def load_scenario(path: str | Path) -> Scenario:
 #: overflowing in the reward's Gaussian algebra, and float64 keeps them to ~1e-12 m).
 COURSE_EXTENT_M = 1e4
 #: The longest scenario name: it is part of every output file's name (``NAME__POLICY__ESTIMATOR__RUN
-#: .steps.csv``, figures), which with the rest must stay within a file system's 255 bytes.
+#: .steps.parquet``, figures), which with the rest must stay within a file system's 255 bytes.
 MAX_NAME_LENGTH = 64
 
 

@@ -1,15 +1,14 @@
 """Studies: a grid of scenarios × policies × estimators × runs, each run an independent seeded episode.
 
 Runs go through a pluggable executor (in-process, a local process pool, …). Each finished run is
-written at once, atomically, under ``OUT/runs/``; the combined ``summary.csv`` and ``steps.csv`` are
-rebuilt from those files, so a study stopped at any point keeps every finished run and ``--resume``
-continues it. Seeds: run r of every scenario, policy and estimator gets the same seed (common random
-numbers), derived from the study seed.
+written at once, atomically, under ``OUT/runs/``; the combined ``summary.csv`` and
+``steps.parquet`` (:mod:`gazefg.steptable`) are rebuilt from those files, so a study stopped at
+any point keeps every finished run and ``--resume`` continues it. Seeds: run r of every scenario,
+policy and estimator gets the same seed (common random numbers), derived from the study seed.
 """
 
 from __future__ import annotations
 
-import csv
 import fcntl
 import functools
 import json
@@ -25,14 +24,14 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .config import StudyConfig, StudySection
 from .errors import GazefgError, StudyError
 from .estimators import belief_rng
-from .files import TEMP_SUFFIX, csv_text, read_csv_text, write_atomic
+from .files import TEMP_SUFFIX, csv_text, write_atomic
 from .loop import StepRecord, run_episode
 from .parts import build_parts
 from .registry import Registry
@@ -40,7 +39,20 @@ from .rig import Rig
 from .scenario import Scenario
 from .schema import check_value
 from .signals import worker_signals
+from .steptable import (
+    CSV_FILE,
+    RUN_SUFFIX,
+    STEPS_FILE,
+    DamagedTable,
+    combine,
+    parquet_bytes,
+    read_table,
+    table_of,
+)
 from .world import Truth, World
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 __all__ = ["RunSpec", "RunResult", "Episode", "run_seed", "plan_runs", "episode", "run_one", "run_study", "EXECUTORS",
            "InlineExecutor", "ProcessExecutor", "Unseen", "assemble", "finished_keys", "read_meta", "read_run",
@@ -74,7 +86,7 @@ class RunSpec:
 
 @dataclass(frozen=True)
 class RunResult:
-    """What a finished run hands back: its summary row and its per-step rows."""
+    """What a finished run hands back: its summary row and its per-step rows (:func:`step_row`)."""
 
     spec: RunSpec
     summary: dict[str, Any]
@@ -83,16 +95,18 @@ class RunResult:
 
 @dataclass(frozen=True)
 class SavedRun:
-    """A finished run as the files it is saved as: its summary (JSON) and its step table (CSV).
-    Rendered where the run ran, so the process writing a study's results does no per-step work."""
+    """A finished run as the files it is saved as: its summary (JSON) and its step table (the bytes
+    of a Parquet file). Rendered where the run ran, so the process writing a study's results does no
+    per-step work."""
 
     spec: RunSpec
     summary_json: str
-    steps_csv: str
+    steps_parquet: bytes
 
     @classmethod
     def of(cls, result: RunResult) -> SavedRun:
-        return cls(result.spec, json.dumps(result.summary), csv_text(result.steps))
+        table = table_of(result.steps)
+        return cls(result.spec, json.dumps(result.summary), parquet_bytes(table))
 
 
 def run_seed(study_seed: int, run: int) -> int:
@@ -171,12 +185,14 @@ def run_saved(config: StudyConfig, spec: RunSpec) -> SavedRun:
     return SavedRun.of(run_one(config, spec))
 
 
-def _f(x: float) -> float | str:
-    return "" if x is None or not np.isfinite(x) else float(x)
+def _f(x: float | None) -> float | None:
+    return None if x is None or not np.isfinite(x) else float(x)
 
 
 def step_row(study: str, spec: RunSpec, r: StepRecord, mode_names: tuple[str, ...]) -> dict[str, Any]:
-    """One row of ``steps.csv``: the columns docs/studies.md lists (landmarks 1-based)."""
+    """One row of the step table: the columns docs/studies.md lists (landmarks 1-based), as Python
+    values — floats, ints, bools, text, and ``None`` where there is no value (no ground truth, a
+    policy that scores nothing)."""
     d = r.decision
     chosen = mode_names.index(d.mode) if d.mode in mode_names else None
     row: dict[str, Any] = {
@@ -188,22 +204,22 @@ def step_row(study: str, spec: RunSpec, r: StepRecord, mode_names: tuple[str, ..
                odom_x=float(r.odom_pose[0]), odom_y=float(r.odom_pose[1]), odom_theta_rad=float(r.odom_pose[2]),
                v=r.control[0], omega=r.control[1], observed_mode=r.observed_mode or "", mode=d.mode or "",
                n_obs=r.n_obs, seen=";".join(str(j + 1) for j in r.seen), current=r.current + 1,
-               done=str(r.done).lower(), entropy=_f(r.entropy))
+               done=bool(r.done), entropy=_f(r.entropy))
     if r.gaze is not None:
         row.update({f"gaze{c + 1}_deg": float(np.degrees(g)) for c, g in enumerate(r.gaze.tolist())})
     has_scores = len(d.scores) == len(mode_names) and chosen is not None
-    row.update(gain_current=_f(d.gain_current[chosen]) if has_scores else "",
-               gain_next=_f(d.gain_next[chosen]) if has_scores else "",
+    row.update(gain_current=_f(d.gain_current[chosen]) if has_scores else None,
+               gain_next=_f(d.gain_next[chosen]) if has_scores else None,
                switch_cost=d.switch_cost,
-               reward=_f(d.scores[chosen]) if has_scores else "")
+               reward=_f(d.scores[chosen]) if has_scores else None)
     for m, name in enumerate(mode_names):
-        row[f"score_{name}"] = _f(d.scores[m]) if has_scores else ""
+        row[f"score_{name}"] = _f(d.scores[m]) if has_scores else None
     for j, (mu, cov) in enumerate(zip(r.means, r.covs), start=1):
         row.update({f"l{j}_x": float(mu[0]), f"l{j}_y": float(mu[1]), f"l{j}_sxx": float(cov[0, 0]),
                     f"l{j}_sxy": float(cov[0, 1]), f"l{j}_syy": float(cov[1, 1])})
         true = r.true_landmarks_robot[j - 1] if r.true_landmarks_robot is not None else (np.nan, np.nan)
         row.update({f"l{j}_true_x": _f(true[0]), f"l{j}_true_y": _f(true[1])})
-        row[f"visited_{j}"] = "" if r.visited is None else str(bool(r.visited[j - 1])).lower()
+        row[f"visited_{j}"] = None if r.visited is None else bool(r.visited[j - 1])
     row.update(t_estimate_ms=r.t_estimate_ms, t_decide_ms=r.t_decide_ms)
     row.update(r.info)
     return row
@@ -223,7 +239,8 @@ def summary_row(spec: RunSpec, records: list[StepRecord], scenario: Scenario,
                            "visited": "" if visited is None else int(visited.sum()),
                            "visited_all": "" if visited is None else str(bool(visited.all())).lower()}
     row.update({f"first_seen_{j + 1}": first_seen.get(j, "") for j in range(n)})
-    row["final_entropy"] = _f(records[-1].entropy) if records else ""
+    final = _f(records[-1].entropy) if records else None
+    row["final_entropy"] = "" if final is None else final
     row["steps"] = len(records)
     row["pan_travel_deg"] = pan_travel_deg(records)
     return row
@@ -393,7 +410,7 @@ EXECUTORS = Registry(
 def _save_run(out: Path, result: SavedRun | RunResult) -> None:
     saved = result if isinstance(result, SavedRun) else SavedRun.of(result)
     runs = out / RUNS_DIR
-    write_atomic(runs / f"{saved.spec.key}.steps.csv", saved.steps_csv)
+    write_atomic(runs / f"{saved.spec.key}{RUN_SUFFIX}", saved.steps_parquet)
     # the summary goes last: its presence marks the run as finished
     write_atomic(runs / f"{saved.spec.key}.json", saved.summary_json)
 
@@ -425,11 +442,10 @@ def _damaged(file: Path, why: object) -> StudyError:
     return StudyError(f"{file}: a damaged run result ({why}); delete it and rerun with --resume")
 
 
-def _run_files(out: Path, key: str) -> tuple[dict[str, Any], str]:
-    """The summary row of the finished run ``key`` and its step table as text, checked: a file that
-    is cut short, not UTF-8, not a table or not the length its summary says is a
-    :class:`StudyError` naming it. O(bytes): the table is checked line by line without parsing it
-    (rows that hold a quote are parsed)."""
+def _run_files(out: Path, key: str) -> tuple[dict[str, Any], pa.Table]:
+    """The summary row of the finished run ``key`` and its step table, checked: a file that is cut
+    short, not UTF-8 JSON or Parquet, or a table not the length its summary says is a
+    :class:`StudyError` naming it; so is a run saved as CSV by an older gazefg."""
     file = out / RUNS_DIR / f"{key}.json"
     try:
         summary = json.loads(file.read_text(encoding="utf-8"))
@@ -437,59 +453,32 @@ def _run_files(out: Path, key: str) -> tuple[dict[str, Any], str]:
             raise ValueError("not a JSON object")
     except (ValueError, RecursionError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
         raise _damaged(file, exc) from None
-    file = out / RUNS_DIR / f"{key}.steps.csv"
+    file = out / RUNS_DIR / f"{key}{RUN_SUFFIX}"
     try:
-        text = file.read_text(encoding="utf-8")
-        rows = _count_rows(file, text)
+        table = read_table(file)
     except FileNotFoundError:
+        legacy = out / RUNS_DIR / f"{key}.steps.csv"
+        if legacy.is_file():
+            raise StudyError(f"{legacy}: a run saved as CSV by an older gazefg; --resume continues only "
+                             f"Parquet runs: start the study again with --overwrite (the same seeds give "
+                             f"the same runs)") from None
         raise _damaged(file, "missing") from None
-    except (ValueError, csv.Error) as exc:
+    except DamagedTable as exc:
         raise _damaged(file, exc) from None
-    if isinstance(summary.get("steps"), int) and rows != summary["steps"]:
-        raise _damaged(file, f"{rows} step rows, its summary says {summary['steps']}")
-    return summary, text
+    if isinstance(summary.get("steps"), int) and table.num_rows != summary["steps"]:
+        raise _damaged(file, f"{table.num_rows} step rows, its summary says {summary['steps']}")
+    return summary, table
 
 
-def _count_rows(file: Path, text: str) -> int:
-    """The data rows of a table written by :func:`~gazefg.files.csv_text`; a line with another number
-    of fields than the header, or text that does not end a line, is a ``ValueError`` as
-    :func:`~gazefg.files.read_csv` words it."""
-    if '"' in text or "\r" in text:  # quoted fields: let the csv module count them
-        return len(read_csv_text(file, text))
-    if text and not text.endswith("\n"):
-        raise ValueError(f"{file}: the last line is cut short")
-    lines = text.split("\n")[:-1]
-    if not lines:
-        return 0
-    width = lines[0].count(",")
-    for number, line in enumerate(lines[1:], start=2):
-        if line.count(",") != width:
-            raise ValueError(f"{file}: line {number} has {line.count(',') + 1} of {width + 1} fields (cut short?)")
-    return len(lines) - 1
-
-
-def read_run(out: Path, key: str) -> tuple[dict[str, Any], list[dict[str, str]]]:
-    """The summary row and the step rows of the finished run ``key`` (checked as
-    :func:`_run_files` does)."""
-    summary, text = _run_files(out, key)
-    return summary, read_csv_text(out / RUNS_DIR / f"{key}.steps.csv", text)
-
-
-def _combined_steps(tables: list[tuple[Path, str]]) -> str:
-    """The runs' step tables as one: concatenated when they share a header (O(bytes)), else parsed
-    and re-written with the union of their columns (runs of scenarios with other landmark counts)."""
-    tables = [(file, text) for file, text in tables if text.strip()]
-    if not tables:
-        return ""
-    headers = {text[: text.index("\n") + 1] for _, text in tables}
-    if len(headers) == 1:
-        header = headers.pop()
-        return header + "".join(text[len(header):] for _, text in tables)
-    return csv_text([row for file, text in tables for row in read_csv_text(file, text)])
+def read_run(out: Path, key: str) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The summary row and the step rows (as :func:`step_row` wrote them, ``None`` where there is
+    no value) of the finished run ``key``, checked as :func:`_run_files` does."""
+    summary, table = _run_files(out, key)
+    return summary, table.to_pylist()
 
 
 def assemble(out: str | Path) -> list[dict[str, Any]]:
-    """Rebuild ``summary.csv`` and ``steps.csv`` from the finished runs, in the study's order."""
+    """Rebuild ``summary.csv`` and ``steps.parquet`` from the finished runs, in the study's order."""
     out = Path(out)
     meta = read_meta(out)
     done = finished_keys(out)
@@ -497,16 +486,20 @@ def assemble(out: str | Path) -> list[dict[str, Any]]:
     for spec in (RunSpec(**s) for s in meta["plan"]):
         if spec.key not in done:
             continue
-        summary, text = _run_files(out, spec.key)
+        summary, table = _run_files(out, spec.key)
         summaries.append(summary)
-        tables.append((out / RUNS_DIR / f"{spec.key}.steps.csv", text))
+        tables.append(table)
     write_atomic(out / "summary.csv", csv_text(summaries) if summaries else "")
-    write_atomic(out / "steps.csv", _combined_steps(tables))
+    try:
+        combined = combine(tables)
+    except DamagedTable as exc:
+        raise StudyError(f"{out / RUNS_DIR}: {exc}") from None
+    write_atomic(out / STEPS_FILE, parquet_bytes(combined))
     return summaries
 
 
 #: what a study writes into its output directory besides study.json (and all --overwrite removes)
-_OUTPUTS = (RUNS_DIR, "summary.csv", "steps.csv", "figures", "tables")
+_OUTPUTS = (RUNS_DIR, "summary.csv", STEPS_FILE, CSV_FILE, "figures", "tables")
 
 
 def _first_difference(old: Any, new: Any, at: str) -> str | None:

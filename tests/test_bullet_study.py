@@ -12,7 +12,7 @@ import pytest
 
 from gazefg.config import config_from_dict, load_config
 from gazefg.errors import ConfigError
-from gazefg.files import read_csv
+from gazefg.reporting import load_steps
 from gazefg.scenario import scenario_from_dict
 from gazefg.sim.bullet import BulletWorld, robot_rig
 
@@ -55,10 +55,10 @@ def test_the_bullet_study_and_its_extras_run(tmp_path):
     study = subprocess.run([sys.executable, "-m", "gazefg.cli", "study", str(config), "--out", str(out),
                             "--executor", "inline", "--no-progress"], capture_output=True, text=True, cwd=ROOT)
     assert study.returncode == 0, study.stderr
-    steps = read_csv(out / "steps.csv")
+    steps = load_steps(out)
     assert len(steps) == 4 * 8
     for column in ("det_markers", "cone_pairs", "cone_missed", "cone_extra", "det_decode_failures", "pan_moving"):
-        assert column in steps[0]
+        assert str(steps[column].dtype) == "int64"
     extras = subprocess.run([sys.executable, "studies/paper_bullet.py", str(out), "--at", "0,7"],
                             capture_output=True, text=True, cwd=ROOT)
     assert extras.returncode == 0, extras.stderr

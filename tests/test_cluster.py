@@ -7,14 +7,14 @@ import dataclasses
 import pytest
 
 from gazefg.errors import StudyError
-from gazefg.files import read_csv
+from gazefg.reporting import load_steps
 from gazefg.study import EXECUTORS, run_study
 
 distributed = pytest.importorskip("distributed")
 
 
-def _without_timings(rows):
-    return [{k: v for k, v in r.items() if not k.startswith("t_")} for r in rows]
+def _without_timings(steps):
+    return steps[[c for c in steps.columns if not c.startswith("t_")]]
 
 
 @pytest.mark.slow
@@ -29,8 +29,8 @@ def test_local_cluster_and_in_process_give_the_same_study(paper_config, tmp_path
                                scheduler=cluster.scheduler_address)
     assert len(inline) == 8
     assert on_cluster == inline
-    assert _without_timings(read_csv(tmp_path / "cluster" / "steps.csv")) == \
-        _without_timings(read_csv(tmp_path / "inline" / "steps.csv"))
+    cluster_steps, inline_steps = (_without_timings(load_steps(tmp_path / name)) for name in ("cluster", "inline"))
+    assert len(inline_steps) == 8 * 60 and cluster_steps.equals(inline_steps)
 
 
 def test_no_scheduler_is_one_clear_error():

@@ -41,13 +41,10 @@ def test_nees_of_a_known_error():
 
 def test_seen_and_driving_masks():
     run = {"t": np.arange(4.0), "seen": np.array(["", "2", "1;2", ""], dtype=object),
-           "done": np.array(["false", "false", "true", "true"])}
+           "done": np.array([False, False, True, True])}
     seen, driving = seen_and_driving(run, 3)
     np.testing.assert_array_equal(seen, [[0, 0, 0], [0, 1, 0], [1, 1, 0], [1, 1, 0]])
     np.testing.assert_array_equal(driving, [True, True, False, False])
-    # a column of single numbers is read back as floats (NaN where empty)
-    run["seen"] = np.array([np.nan, 2.0, 3.0, np.nan])
-    np.testing.assert_array_equal(seen_and_driving(run, 3)[0][-1], [0, 1, 1])
 
 
 @pytest.mark.parametrize("name", ["nees", "rmse", "visits", "cost"])

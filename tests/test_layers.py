@@ -18,7 +18,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "gazefg"
 #: Lowest first. An entry names a module or a subpackage (all its modules); the longest entry that
 #: matches a module decides its layer (``perception.cli`` is a command, the rest of perception a part).
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
-    ("foundation", ("_version", "_fastpath", "errors", "types", "files", "registry", "signals", "schema")),
+    ("foundation", ("_version", "_fastpath", "errors", "types", "files", "steptable", "registry", "signals",
+                    "schema")),
     ("model", ("models", "rig", "scenario", "belief", "world", "sensing")),
     ("reward", ("reward",)),
     ("parts", ("estimators", "policy", "continuous", "planning", "navigation", "perception", "testing")),

@@ -36,6 +36,7 @@ REFLOWED = [
     "gazefg/__init__.py", "gazefg/__main__.py", "gazefg/_version.py", "gazefg/cli.py",
     "gazefg/reporting/__init__.py", "gazefg/reporting/bullet.py", "gazefg/reporting/compare.py",
     "gazefg/reporting/figures.py", "gazefg/reporting/results.py", "gazefg/reporting/tables.py",
+    "gazefg/steptable.py",
 ]
 
 

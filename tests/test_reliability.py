@@ -175,25 +175,32 @@ def _small_study(out: Path) -> None:
 
 
 def test_a_truncated_run_result_is_named_on_resume_and_a_truncated_table_on_plot(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     out = tmp_path / "out"
     _small_study(out)
-    victim = out / "runs" / "prior-close__fixed__ekf__000.steps.csv"
-    text = victim.read_text()
-    victim.write_text(text[: len(text) // 2])  # cut mid-line
-    done = run_cli("study", str(PAPER), "--out", str(out), "--runs", "1", "--resume", "--no-progress")
-    assert done.returncode == 2
-    [line] = done.stderr.strip().splitlines()
-    assert line.startswith(f"gazefg: error: {victim}: a damaged run result (")
-    assert line.endswith("; delete it and rerun with --resume")
-    victim.write_text("".join(text.splitlines(keepends=True)[:-3]))  # whole lines missing at the end
+    victim = out / "runs" / "prior-close__fixed__ekf__000.steps.parquet"
+    data = victim.read_bytes()
+    middle = len(data) // 2
+    flipped = data[:middle] + bytes(b ^ 0xFF for b in data[middle:middle + 64]) + data[middle + 64:]
+    # cut mid-file, cut by its last byte, left with its first bytes only, a damaged page
+    for damaged in (data[:middle], data[:-1], data[:8], flipped):
+        victim.write_bytes(damaged)
+        done = run_cli("study", str(PAPER), "--out", str(out), "--runs", "1", "--resume", "--no-progress")
+        assert done.returncode == 2
+        [line] = done.stderr.strip().splitlines()
+        assert line.startswith(f"gazefg: error: {victim}: a damaged run result (")
+        assert line.endswith("; delete it and rerun with --resume")
+    pq.write_table(pq.read_table(pa.BufferReader(data)).slice(0, 147), victim)  # a whole table, rows missing
     done = run_cli("study", str(PAPER), "--out", str(out), "--runs", "1", "--resume", "--no-progress")
     assert done.returncode == 2 and "147 step rows, its summary says 150" in done.stderr
     victim.unlink()
     (out / "runs" / "prior-close__fixed__ekf__000.json").unlink()
     assert run_cli("study", str(PAPER), "--out", str(out), "--runs", "1", "--resume", "--no-progress").returncode == 0
 
-    combined = out / "steps.csv"
-    combined.write_text(combined.read_text()[:-500])
+    combined = out / "steps.parquet"
+    combined.write_bytes(combined.read_bytes()[:-500])
     done = run_cli("plot", str(out))
     assert done.returncode == 2
     [line] = done.stderr.strip().splitlines()

@@ -8,7 +8,7 @@ import pytest
 
 from gazefg.errors import ConfigError, StudyError
 from gazefg.files import read_csv
-from gazefg.reporting import load_results
+from gazefg.reporting import load_results, load_steps
 from gazefg.reporting.tables import group_table
 from gazefg.study import RunSpec, plan_runs, run_one, run_seed, run_study
 
@@ -35,13 +35,16 @@ def test_outputs_have_the_documented_columns(paper_config, tmp_path):
     assert list(summary[0])[:7] == ["scenario", "policy", "estimator", "run", "seed", "visited", "visited_all"]
     assert {"first_seen_1", "first_seen_4", "final_entropy"} <= set(summary[0])
     assert summary[0]["visited_all"] in ("true", "false")
-    steps = read_csv(tmp_path / "steps.csv")
+    steps = load_steps(tmp_path)
     assert len(steps) == 8 * 150
     for col in ("t", "true_x", "odom_theta_rad", "entropy", "mode", "observed_mode", "score_f", "gain_current",
                 "l4_sxy", "l1_true_x", "current", "t_estimate_ms", "t_decide_ms"):
-        assert col in steps[0]
-    fixed = [r for r in steps if r["policy"] == "fixed"]
-    assert {r["mode"] for r in fixed} == {"a"} and fixed[0]["score_a"] == ""
+        assert col in steps.columns
+    assert str(steps["t"].dtype) == "int64" and str(steps["done"].dtype) == "bool"
+    assert str(steps["l4_sxy"].dtype) == "float64" and str(steps["visited_1"].dtype) == "bool"
+    fixed = steps[steps["policy"] == "fixed"]
+    assert set(fixed["mode"]) == {"a"} and fixed["score_a"].isna().all()  # a fixed policy scores nothing
+    assert steps[steps["policy"] == "active"]["score_a"].notna().all()
 
 
 def test_a_run_is_reproducible_and_matches_its_summary(paper_config):
@@ -50,7 +53,7 @@ def test_a_run_is_reproducible_and_matches_its_summary(paper_config):
     assert a.summary == b.summary
     strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("t_")} for r in rows]  # noqa: E731
     assert strip(a.steps) == strip(b.steps)
-    visited = [int(a.steps[-1][f"visited_{j}"] == "true") for j in range(1, 5)]
+    visited = [int(a.steps[-1][f"visited_{j}"]) for j in range(1, 5)]
     assert a.summary["visited"] == sum(visited)
     seen = [r["seen"] for r in a.steps]
     first = next(i for i, s in enumerate(seen) if "1" in s.split(";"))

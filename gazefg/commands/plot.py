@@ -17,6 +17,8 @@ def add_report_arguments(parser: argparse.ArgumentParser) -> None:
                              f"{', '.join(FIGURE_GROUPS)}")
     parser.add_argument("--pdf", action="store_true",
                         help="also write the paper's figures (trajectories, entropy, modes) as PDF")
+    parser.add_argument("--csv", action="store_true",
+                        help="also write the step table as OUT/steps.csv (it is OUT/steps.parquet)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,18 +44,30 @@ def figure_groups(text: str) -> frozenset[str]:
     return frozenset(words)
 
 
-def report(results, figures: frozenset[str] = frozenset(FIGURE_GROUPS), pdf: bool = False) -> None:
+def drawing_pool(figures: frozenset[str]):
+    """The processes that will draw ``figures``, started now (before the results are read, so that
+    their start overlaps the reading); a pool drawing nothing if no figure is asked for."""
+    from ..reporting.figures import DrawingPool
+
+    return DrawingPool(None if figures else 1)
+
+
+def report(results, figures: frozenset[str] = frozenset(FIGURE_GROUPS), pdf: bool = False,
+           csv: bool = False, pool=None) -> None:
     """Write tables and the ``figures`` asked for next to the results (PNG; the paper's figures also
-    as PDF if ``pdf``; drawn on every core), then print the summary table (files first: a reader that
-    stops early, ``| head``, must not cost them). matplotlib is imported only if a figure is drawn."""
+    as PDF if ``pdf``; drawn by ``pool``, a :class:`~gazefg.reporting.figures.DrawingPool`, default
+    one per core), the step table as CSV too if ``csv``, then print the summary table (files first:
+    a reader that stops early, ``| head``, must not cost them)."""
+    from ..reporting.figures import DrawingPool, figure_drawings
+    from ..reporting.results import write_steps_csv
     from ..reporting.tables import group_table, print_table, write_tables
 
     rows = group_table(results)
     written = write_tables(results, rows)
+    if csv:
+        written.append(write_steps_csv(results.out))
     drawings = []
     if figures - {"comparison"}:
-        from ..reporting.figures import figure_drawings
-
         drawings += figure_drawings(results, pdf=pdf, only=figures)
     compared = None
     if len(results.estimators()) > 1:  # several estimators: compare them
@@ -64,9 +78,11 @@ def report(results, figures: frozenset[str] = frozenset(FIGURE_GROUPS), pdf: boo
         if "comparison" in figures:
             drawings += compare.comparison_drawings(results, compared)
     if drawings:
-        from ..reporting.figures import draw
-
-        written += draw(drawings)
+        if pool is None:
+            with DrawingPool(len(drawings)) as pool:
+                written += pool.draw(drawings)
+        else:
+            written += pool.draw(drawings)
     if compared is not None:
         compare.print_comparison(results, compared)
     print_table(results, rows)
@@ -74,8 +90,9 @@ def report(results, figures: frozenset[str] = frozenset(FIGURE_GROUPS), pdf: boo
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..reporting import load_results
-
     figures = figure_groups(args.figures)
-    report(load_results(args.out), figures, args.pdf)
+    with drawing_pool(figures) as pool:
+        from ..reporting import load_results
+
+        report(load_results(args.out), figures, args.pdf, args.csv, pool)
     return 0

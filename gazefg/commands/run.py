@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     from ..reporting import load_results
     from ..schema import check_value
     from ..study import META_FILE, RunSpec, run_study
-    from .plot import figure_groups, report
+    from .plot import drawing_pool, figure_groups, report
 
     figures = figure_groups(args.figures)
     check_value(StudySection, "seed", args.seed, "--seed")
@@ -39,5 +39,6 @@ def run(args: argparse.Namespace) -> int:
                         estimator=args.estimator, steps=args.steps)
     spec = RunSpec(config.scenarios[0].name, config.study.policies[0], config.study.estimators[0], 0, args.seed)
     run_study(config, args.out, overwrite=args.overwrite, executor="inline", progress=False, specs=[spec])
-    report(load_results(args.out), figures, args.pdf)
+    with drawing_pool(figures) as pool:
+        report(load_results(args.out), figures, args.pdf, args.csv, pool)
     return 0

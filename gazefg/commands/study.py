@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from ..reporting import load_results
     from ..signals import Terminated, exit_code
     from ..study import EXECUTORS, plan_runs, run_study, worker_count
-    from .plot import figure_groups, report
+    from .plot import drawing_pool, figure_groups, report
 
     figures = figure_groups(args.figures)
     if args.resume and args.overwrite:
@@ -62,5 +62,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"gazefg: {what}; finished runs are kept in {args.out} — rerun with --resume to continue",
               file=sys.stderr)
         return exit_code(exc)
-    report(load_results(args.out), figures, args.pdf)
+    with drawing_pool(figures) as pool:
+        report(load_results(args.out), figures, args.pdf, args.csv, pool)
     return 0

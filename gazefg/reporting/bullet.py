@@ -50,7 +50,7 @@ def detector_table(results: Results) -> list[dict[str, Any]]:
         runs = results.runs_of(group)
         if not runs or "cone_pairs" not in runs[0]:
             continue
-        col = {k: np.concatenate([r[k][r["done"] != "true"] for r in runs]) for k in (
+        col = {k: np.concatenate([r[k][~r["done"].astype(bool)] for r in runs]) for k in (
             "cone_pairs", "det_markers", "cone_missed", "cone_extra", "det_decode_failures",
             "pan_moving", "det_errors", "t_render_ms", "t_perception_ms")}
         steps = len(col["cone_pairs"])

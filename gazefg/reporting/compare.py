@@ -27,13 +27,12 @@ with like.
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.patches import Patch
 
 from .figures import Drawing, draw, marginal_entropy, save_figure
 from .results import Results
@@ -68,11 +67,10 @@ def seen_and_driving(run: dict[str, np.ndarray], n_landmarks: int) -> tuple[np.n
     is still driving (it stops, parked at the last landmark, once it believes it has reached it)."""
     steps = len(run["t"])
     seen = np.zeros((steps, n_landmarks), dtype=bool)
-    for t, cell in enumerate(run["seen"]):
-        text = "" if isinstance(cell, float) and np.isnan(cell) else str(cell)
-        for j in (int(float(x)) - 1 for x in text.split(";") if x):
+    for t, cell in enumerate(run["seen"]):  # text: the landmarks observed, ";"-separated
+        for j in (int(x) - 1 for x in cell.split(";") if x):
             seen[t:, j] = True
-    return seen, np.asarray(run["done"]).astype(str) != "true"
+    return seen, ~np.asarray(run["done"], dtype=bool)
 
 
 def nees_band(runs: int, level: float = 0.95) -> tuple[float, float]:
@@ -223,6 +221,8 @@ def nees_figure(results: Results, scenario: str, folder: Path) -> Path:
     estimators = results.estimators()
     n = results.scenarios[scenario].n_landmarks
     dt = results.dt
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(4.2 * len(estimators) + 1.8, 3.2 * len(policies)), layout="constrained")
     axes = fig.subplots(len(policies), len(estimators), sharex=True, sharey=True, squeeze=False)
     for (p, e), ax in np.ndenumerate(axes):
@@ -261,6 +261,8 @@ def rmse_figure(results: Results, scenario: str, folder: Path) -> Path:
     n = results.scenarios[scenario].n_landmarks
     dt = results.dt
     estimators = results.estimators()
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(8.4, 4.0), layout="constrained")
     ax = fig.subplots()
     for group in (g for g in results.groups() if g[0] == scenario):
@@ -292,6 +294,8 @@ def visits_figure(results: Results, rows: list[dict[str, Any]], folder: Path) ->
     """Runs that visited every landmark, and landmarks visited on average, per estimator."""
     estimators = results.estimators()
     labels = list(dict.fromkeys(f"{r['scenario']}\n{r['policy']}" for r in rows))
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(11.0, 3.8), layout="constrained")
     left, right = fig.subplots(1, 2)
     _bars(left, rows, estimators, labels, lambda r: r["visited_all_pct"])
@@ -309,6 +313,9 @@ def visits_figure(results: Results, rows: list[dict[str, Any]], folder: Path) ->
 def cost_figure(results: Results, folder: Path) -> Path:
     """Median and 95th-percentile milliseconds per step for estimation and for the decision."""
     estimators = results.estimators()
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+
     fig = Figure(figsize=(10.0, 3.6), layout="constrained")
     axes = fig.subplots(1, 2)
     for ax, column, title in ((axes[0], "t_estimate_ms", "estimation (update + predict)"),
@@ -339,10 +346,15 @@ def comparison_drawings(results: Results, rows: list[dict[str, Any]]) -> list[Dr
     """Every comparison figure into ``OUT/figures``, as drawings for :func:`~.figures.draw`."""
     folder = results.out / "figures"
     folder.mkdir(exist_ok=True)
-    one = lambda figure, *args: lambda: [figure(results, *args, folder)]  # noqa: E731
+    one = lambda figure, *args: functools.partial(_one, figure, results, *args, folder)  # noqa: E731
     drawings = [one(figure, scenario) for scenario in dict.fromkeys(g[0] for g in results.groups())
                 for figure in (nees_figure, rmse_figure)]
     return drawings + [one(visits_figure, rows), one(cost_figure)]
+
+
+def _one(figure, *args) -> list[Path]:
+    """A drawing (picklable, for the drawing workers) of a figure function returning one file."""
+    return [figure(*args)]
 
 
 def draw_comparison(results: Results, rows: list[dict[str, Any]]) -> list[Path]:

@@ -1,8 +1,10 @@
 """The study's figures (matplotlib, PNG; the paper's figures also as PDF on request), drawn from
-saved results.
+saved results, and the worker processes that draw them (:class:`DrawingPool`).
 
 Figures are ``matplotlib.figure.Figure`` objects rendered straight to files (no pyplot: no display
-on robots, CI or servers, and no pyplot state or import to pay for). Each is laid out by
+on robots, CI or servers, and no pyplot state or import to pay for). matplotlib is imported by the
+functions that draw, not with this module: a command that has figures drawn in worker processes
+never imports it itself. Each is laid out by
 matplotlib's constrained layout (no label clipped at the edge) with its legend outside the axes, off
 the data.
 
@@ -22,18 +24,22 @@ import os
 from collections.abc import Callable, Collection
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.patches import Ellipse
 
 from ..files import write_atomic
 from ..models import gaussian_entropy
+from ..signals import worker_signals
 from .results import Results
 
-__all__ = ["FIGURES", "Drawing", "draw", "draw_all", "figure_drawings", "trajectories", "entropy",
-           "modes", "confidence_ellipse", "save_figure", "marginal_entropy", "ENTROPY_LABEL",
-           "MIN_RUNS_FOR_CI"]
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Ellipse
+
+__all__ = ["FIGURES", "Drawing", "DrawingPool", "draw", "draw_all", "figure_drawings",
+           "trajectories", "entropy", "modes", "confidence_ellipse", "save_figure",
+           "marginal_entropy", "ENTROPY_LABEL", "MIN_RUNS_FOR_CI"]
 
 #: The entropy axis of every figure (see the module's docstring).
 ENTROPY_LABEL = "Σ of the landmarks' marginal entropies [nats]"
@@ -63,6 +69,8 @@ def _style(results: Results, group: tuple[str, str, str], i: int) -> tuple[str, 
 def confidence_ellipse(mean: np.ndarray, cov: np.ndarray, level: float = 0.5, **kwargs) -> Ellipse:
     """The ``level`` confidence ellipse of a 2-D Gaussian (50 % by default, like the paper's
     figures)."""
+    from matplotlib.patches import Ellipse
+
     values, vectors = np.linalg.eigh(cov)
     scale = np.sqrt(-2.0 * math.log1p(-level) * values)  # χ²(2) quantile: −2 ln(1 − level)
     angle_deg = np.degrees(np.arctan2(vectors[1, 1], vectors[0, 1]))
@@ -81,6 +89,8 @@ def marginal_entropy(run: dict[str, np.ndarray], n_landmarks: int) -> np.ndarray
 
 
 def _figure(width_in: float, height_in: float) -> Figure:
+    from matplotlib.figure import Figure
+
     return Figure(figsize=(width_in, height_in), layout="constrained")
 
 
@@ -184,7 +194,7 @@ def modes(results: Results, scenario: str, folder: Path, run: int = 0,
         fig = _figure(9.0, 3.8)
         ax = fig.subplots()
         current = r["current"].astype(int)
-        done = r["done"] == "true"
+        done = r["done"].astype(bool)
         for j in np.unique(current):
             span = t[(current == j) & ~done]
             if len(span):
@@ -243,29 +253,69 @@ def draw_all(results: Results, pdf: bool = False,
     return draw(figure_drawings(results, pdf, only), jobs=1)
 
 
-_DRAWINGS: list[Drawing] = []  # what the forked workers of draw() draw (they inherit it)
+def _start_drawing() -> None:
+    """Initializer of a drawing worker: Ctrl-C is left to the command (it stops the pool), and
+    matplotlib's renderer is imported and its fonts loaded before the first figure arrives."""
+    worker_signals()
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(1.0, 1.0))
+    fig.subplots().set_title("warm-up")
+    FigureCanvasAgg(fig).draw()
 
 
-def _draw_one(i: int) -> list[Path]:
-    return _DRAWINGS[i]()
+def _draw_one(drawing: Drawing) -> list[Path]:
+    return drawing()
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+class DrawingPool:
+    """Processes that draw figures: forked when the pool is made (``jobs``, default one per core),
+    so that their start — and each one's import of matplotlib, its most expensive part — runs while
+    the command reads the results. Drawings go to them pickled (a :class:`~.results.Results` is
+    pickled as its directory and read again there, the columns a figure uses only). With one job,
+    or where the platform does not fork, figures are drawn in the calling process. Use it as a
+    context manager (the workers end on leaving it)."""
+
+    def __init__(self, jobs: int | None = None):
+        self.jobs = max(1, jobs or _cores())
+        self._pool: ProcessPoolExecutor | None = None
+        if self.jobs > 1 and "fork" in multiprocessing.get_all_start_methods():
+            fork = multiprocessing.get_context("fork")
+            self._pool = ProcessPoolExecutor(self.jobs, mp_context=fork, initializer=_start_drawing)
+            self._pool.submit(int)  # a fork pool starts all its workers at the first submission
+
+    def draw(self, drawings: list[Drawing]) -> list[Path]:
+        """Draw ``drawings`` (on the workers, as they free up); the files written, in the order of
+        ``drawings``."""
+        if self._pool is None or len(drawings) <= 1:
+            return [file for drawing in drawings for file in drawing()]
+        return [file for files in self._pool.map(_draw_one, drawings) for file in files]
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> DrawingPool:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def draw(drawings: list[Drawing], jobs: int | None = None) -> list[Path]:
-    """Draw figures, in ``jobs`` forked processes (default: one per core, at most one per figure)
-    where the platform forks, else here; returns the files written, in the order of ``drawings``.
+    """Draw figures in ``jobs`` processes (default: one per core, at most one per figure; see
+    :class:`DrawingPool`); returns the files written, in the order of ``drawings``.
 
     Each figure is independent and costs tenths of a second of text layout and rasterising, so a
-    study's figures take a fraction of the time on several cores; the workers are forked after the
-    results are read and matplotlib is imported, so they start at once and share both.
-    """
-    jobs = min(len(drawings), jobs or os.cpu_count() or 1)
-    if jobs <= 1 or "fork" not in multiprocessing.get_all_start_methods():
-        return [file for drawing in drawings for file in drawing()]
-    global _DRAWINGS
-    _DRAWINGS = drawings
-    try:
-        fork = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=fork) as pool:
-            return [file for files in pool.map(_draw_one, range(len(drawings))) for file in files]
-    finally:
-        _DRAWINGS = []
+    study's figures take a fraction of the time on several cores."""
+    with DrawingPool(min(len(drawings), jobs or _cores())) as pool:
+        return pool.draw(drawings)

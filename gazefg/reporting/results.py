@@ -1,24 +1,32 @@
 """A study's saved results read back: the resolved config, the scenarios, the summary and every
-run's step table."""
+run's step table (:mod:`gazefg.steptable`), each step-table column read from the file the first
+time it is used; and :func:`load_steps`, the step table as a pandas DataFrame."""
 
 from __future__ import annotations
 
 import csv
-from collections import defaultdict
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import ConfigError, StudyError
-from ..files import read_csv
+from ..files import read_csv, write_atomic
 from ..scenario import Scenario, scenario_from_dict
+from ..steptable import CSV_FILE, STEPS_FILE, DamagedTable, StepFile, csv_bytes, to_numpy
 from ..study import META_FILE, RUNS_DIR, read_meta
 
-__all__ = ["Results", "Group", "load_results"]
+if TYPE_CHECKING:
+    import pandas
+
+__all__ = ["Results", "Group", "RunKey", "RunSteps", "load_results", "load_steps",
+           "write_steps_csv"]
 
 Group = tuple[str, str, str]  # scenario, policy, estimator
+RunKey = tuple[str, str, str, int]  # scenario, policy, estimator, run
 
 
 @dataclass(frozen=True, eq=False)
@@ -30,14 +38,19 @@ class Results:
         meta: the study's ``study.json`` (resolved config and run plan).
         scenarios: the scenarios by name.
         summary: rows of ``summary.csv``.
-        runs: per run (scenario, policy, estimator, run) → column → array over steps.
+        runs: per run (scenario, policy, estimator, run), in the study's order, its step table as
+            a mapping column → array over steps (:class:`RunSteps`; types as
+            :func:`gazefg.steptable.to_numpy` gives them).
+
+    Pickled, a ``Results`` is its directory: unpickled in another process (a figure worker), it
+    is read from there again (once per process).
     """
 
     out: Path
     meta: dict[str, Any]
     scenarios: dict[str, Scenario]
     summary: list[dict[str, str]]
-    runs: dict[tuple[str, str, str, int], dict[str, np.ndarray]]
+    runs: dict[RunKey, Mapping[str, np.ndarray]]
 
     def groups(self) -> list[Group]:
         """(scenario, policy, estimator) in the study's order."""
@@ -46,7 +59,7 @@ class Results:
             seen.setdefault((row["scenario"], row["policy"], row["estimator"]), None)
         return list(seen)
 
-    def runs_of(self, group: Group) -> list[dict[str, np.ndarray]]:
+    def runs_of(self, group: Group) -> list[Mapping[str, np.ndarray]]:
         return [v for k, v in self.runs.items() if k[:3] == group]
 
     def estimators(self) -> list[str]:
@@ -63,50 +76,78 @@ class Results:
         """The step length, s (``[study] dt``)."""
         return float(self.meta["config"]["study"]["dt"])
 
-
-def _column(values: tuple[str, ...]) -> np.ndarray:
-    """A column of one run: floats (NaN where empty) if every cell is a number, else the strings."""
-    try:
-        return np.array([float(v) if v != "" else np.nan for v in values])
-    except ValueError:
-        return np.array(values)
+    def __reduce__(self):
+        return _reloaded, (str(self.out),)
 
 
-def _step_columns(file: Path) -> dict[tuple[str, str, str, int], dict[str, np.ndarray]]:
-    """``steps.csv`` as columns per run (as :func:`_column` types them, run by run); a row with
-    another number of fields than the header (a file cut short, or not a table) or without the
-    run's columns is a ``ValueError``/``KeyError``. A column that is numbers throughout is
-    converted once for the whole table (``map(float, …)``), then split by run."""
-    with open(file, newline="", encoding="utf-8") as fh:
-        rows = list(csv.reader(fh))
-    if not rows:
-        return {}
-    header, body = rows[0], rows[1:]
-    width = len(header)
-    for number, row in enumerate(body, start=2):
-        if len(row) != width:
-            raise ValueError(f"{file}: line {number} has {len(row)} of {width} fields (cut short?)")
-    key = [header.index(name) for name in ("scenario", "policy", "estimator", "run")]
-    members: dict[tuple[str, str, str, int], list[int]] = defaultdict(list)
-    for i, row in enumerate(body):
-        members[(row[key[0]], row[key[1]], row[key[2]], int(row[key[3]]))].append(i)
-    index = {run: np.array(rows_of) for run, rows_of in members.items()}
-    runs: dict[tuple[str, str, str, int], dict[str, np.ndarray]] = {run: {} for run in members}
-    for name, cells in zip(header, zip(*body)):
-        try:
-            whole = np.fromiter(map(float, cells), float, len(cells))  # no empty cell, no text
-        except ValueError:
-            for run, rows_of in members.items():
-                runs[run][name] = _column(tuple(cells[i] for i in rows_of))
-            continue
-        for run, at in index.items():
-            runs[run][name] = whole[at]
-    return runs
+@lru_cache(maxsize=4)
+def _reloaded(out: str) -> Results:
+    return load_results(out)
+
+
+class _Columns:
+    """A study's step table, each column read for every run at once the first time it is asked
+    for (a damaged one then is the study-table error naming the file)."""
+
+    def __init__(self, source: StepFile, damaged):
+        self.source, self._damaged = source, damaged
+        self.names = source.names
+        self._columns: dict[str, np.ndarray] = {}
+
+    def column(self, name: str) -> np.ndarray:
+        if name not in self._columns:
+            try:
+                column = to_numpy(self.source.read([name]).column(0))
+            except DamagedTable as exc:
+                raise self._damaged(exc) from None
+            column.flags.writeable = False  # every run's array is a view of it
+            self._columns[name] = column
+        return self._columns[name]
+
+
+class RunSteps(Mapping[str, np.ndarray]):
+    """One run's step table: column name → array over the run's steps, read on first use (for
+    every run at once; read-only views of the study's column)."""
+
+    def __init__(self, columns: _Columns, rows: slice):
+        self._columns, self._rows = columns, rows
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self._columns.names:
+            raise KeyError(name)
+        return self._columns.column(name)[self._rows]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._columns.names)
+
+    def __len__(self) -> int:
+        return len(self._columns.names)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._columns.names
+
+
+def _step_file(out: Path) -> Path | None:
+    """The study's step table: ``steps.parquet``, or for a study of an older gazefg ``steps.csv``;
+    None if it has neither."""
+    for name in (STEPS_FILE, CSV_FILE):
+        if (out / name).is_file():
+            return out / name
+    return None
+
+
+def _damaged_study_table(file: Path, out: Path):
+    def damaged(why: object) -> StudyError:
+        return StudyError(f"{file}: a damaged study table ({why}); rebuild it from "
+                          f"{out / RUNS_DIR} with gazefg study CONFIG --out OUT --resume")
+    return damaged
 
 
 def load_results(out: str | Path) -> Results:
-    """Read ``OUT/study.json``, ``summary.csv`` and ``steps.csv``; a combined table that is cut
-    short or not one is a :class:`~gazefg.errors.StudyError` naming it."""
+    """Read ``OUT/study.json``, ``summary.csv`` and which rows of the step table are whose (its
+    columns are read when used); a combined table that is cut short or not one is a
+    :class:`~gazefg.errors.StudyError` naming it. A study written by an older gazefg, whose step
+    table is ``steps.csv``, is read from that."""
     out = Path(out)
     meta = read_meta(out)
     try:
@@ -114,18 +155,61 @@ def load_results(out: str | Path) -> Results:
     except (KeyError, TypeError, ConfigError) as exc:
         raise StudyError(f"{out / META_FILE}: not a gazefg study file ({exc})") from None
     summary: list[dict[str, str]] = []
-    runs: dict[tuple[str, str, str, int], dict[str, np.ndarray]] = {}
-    for name in ("summary.csv", "steps.csv"):
-        file = out / name
+    file = out / "summary.csv"
+    try:
+        if file.is_file() and file.stat().st_size:
+            summary = read_csv(file)
+    except (ValueError, KeyError, csv.Error) as exc:
+        raise _damaged_study_table(file, out)(exc) from None
+    runs: dict[RunKey, Mapping[str, np.ndarray]] = {}
+    file = _step_file(out)
+    if file is not None and file.stat().st_size:
+        damaged = _damaged_study_table(file, out)
         try:
-            if not (file.is_file() and file.stat().st_size):
-                continue
-            if name == "summary.csv":
-                summary = read_csv(file)
-            else:
-                runs = _step_columns(file)
-        except (ValueError, KeyError, csv.Error) as exc:
-            raise StudyError(f"{file}: a damaged study table ({exc}); rebuild it from "
-                             f"{out / RUNS_DIR} with gazefg study CONFIG --out OUT --resume"
-                             ) from None
+            source = StepFile(file)
+            rows = source.run_rows()
+        except DamagedTable as exc:
+            raise damaged(exc) from None
+        columns = _Columns(source, damaged)
+        runs = {key: RunSteps(columns, at) for key, at in rows.items()}
     return Results(out, meta, scenarios, summary, runs)
+
+
+def load_steps(out: str | Path, columns: Sequence[str] | None = None) -> pandas.DataFrame:
+    """A study's step table as a pandas DataFrame, one row per step and run (the columns
+    docs/studies.md lists; all, or those named in ``columns``).
+
+    ``out`` is a study's output directory (its ``steps.parquet``, or the ``steps.csv`` of a study
+    written by an older gazefg) or a step-table file (``OUT/runs/<key>.steps.parquet``, a CSV
+    export). Missing numbers are NaN, flags bool (object where some are missing), names text.
+    A missing or damaged table, or an unknown column, is a :class:`~gazefg.errors.StudyError`
+    naming the file. pandas is imported here (and nowhere else in gazefg)."""
+    import pandas  # noqa: F401  (what to_pandas converts to; imported here, so only this pays for it)
+
+    path = Path(out)
+    file = _step_file(path) if path.is_dir() else path
+    if file is None or not file.is_file():
+        raise StudyError(f"{path} holds no step table ({STEPS_FILE} not found)"
+                         if path.is_dir() else f"{path}: no such step table")
+    try:
+        return StepFile(file).read(columns).to_pandas()
+    except DamagedTable as exc:
+        raise StudyError(f"{file}: a damaged step table ({exc})") from None
+    except KeyError as exc:
+        raise StudyError(f"{file}: no column {exc}") from None
+
+
+def write_steps_csv(out: str | Path) -> Path:
+    """Write the study's step table as ``OUT/steps.csv`` too, for tools that read no Parquet
+    (empty cells where there is no value, flags ``true``/``false``); the file written."""
+    out = Path(out)
+    file = out / STEPS_FILE
+    try:
+        table = StepFile(file).read()
+    except FileNotFoundError:
+        raise StudyError(f"{out} holds no step table ({STEPS_FILE} not found)") from None
+    except DamagedTable as exc:
+        raise _damaged_study_table(file, out)(exc) from None
+    target = out / CSV_FILE
+    write_atomic(target, csv_bytes(table))
+    return target
