@@ -24,9 +24,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-__all__ = ["STEPS_FILE", "RUN_SUFFIX", "CSV_FILE", "TEXT_COLUMNS", "KEY_COLUMNS", "DamagedTable",
-           "StepFile", "table_of", "parquet_bytes", "read_table", "open_table", "combine",
-           "empty_table", "csv_bytes", "read_csv_table", "to_numpy"]
+__all__ = ["STEPS_FILE", "RUN_SUFFIX", "CSV_FILE", "CSV_RUN_SUFFIX", "TEXT_COLUMNS", "KEY_COLUMNS",
+           "DamagedTable", "StepFile", "table_of", "parquet_bytes", "read_table", "open_table",
+           "combine", "empty_table", "plain_text", "csv_bytes", "read_csv_table", "to_numpy"]
 
 #: The study's step table, in its output directory.
 STEPS_FILE = "steps.parquet"
@@ -34,6 +34,8 @@ STEPS_FILE = "steps.parquet"
 RUN_SUFFIX = ".steps.parquet"
 #: The step table as CSV: written on request (``--csv``), and the format of older studies.
 CSV_FILE = "steps.csv"
+#: A run's step table as an older gazefg saved it: ``OUT/runs/<key>`` + this (read, never written).
+CSV_RUN_SUFFIX = ".steps.csv"
 #: The columns that are text whatever their cells look like (``seen`` may hold just "3").
 TEXT_COLUMNS = ("study", "scenario", "estimator", "policy", "observed_mode", "mode", "seen")
 #: The columns that identify a run, in this order.
@@ -124,10 +126,21 @@ def combine(tables: Sequence[pa.Table]) -> pa.Table:
     if not tables:
         return empty_table()
     try:
-        return pa.concat_tables(tables, promote_options="permissive")
+        plain = [plain_text(table) for table in tables]
+        return pa.concat_tables(plain, promote_options="permissive")
     except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:
         why = _why(exc)
         raise DamagedTable(f"the runs' step tables disagree on a column's type ({why})") from None
+
+
+def plain_text(table: pa.Table) -> pa.Table:
+    """``table`` with its dictionary-encoded text columns (as :func:`open_table` reads them)
+    decoded, so that it concatenates with tables whose text is plain (one read from CSV)."""
+    for i, field in enumerate(table.schema):
+        if pa.types.is_dictionary(field.type):
+            column = table.column(i).cast(field.type.value_type)
+            table = table.set_column(i, pa.field(field.name, field.type.value_type), column)
+    return table
 
 
 def to_numpy(column: pa.ChunkedArray | pa.Array) -> np.ndarray:
@@ -177,7 +190,8 @@ def _valid(array: pa.Array) -> np.ndarray | None:
     if not array.null_count:
         return None
     bits = np.frombuffer(array.buffers()[0], dtype=np.uint8)
-    return np.unpackbits(bits, bitorder="little")[array.offset:array.offset + len(array)].astype(bool)
+    flags = np.unpackbits(bits, bitorder="little")[array.offset:array.offset + len(array)]
+    return flags.astype(bool)
 
 
 def csv_bytes(table: pa.Table) -> bytes:

@@ -41,11 +41,14 @@ from .schema import check_value
 from .signals import worker_signals
 from .steptable import (
     CSV_FILE,
+    CSV_RUN_SUFFIX,
     RUN_SUFFIX,
     STEPS_FILE,
     DamagedTable,
     combine,
+    csv_bytes,
     parquet_bytes,
+    read_csv_table,
     read_table,
     table_of,
 )
@@ -445,7 +448,8 @@ def _damaged(file: Path, why: object) -> StudyError:
 def _run_files(out: Path, key: str) -> tuple[dict[str, Any], pa.Table]:
     """The summary row of the finished run ``key`` and its step table, checked: a file that is cut
     short, not UTF-8 JSON or Parquet, or a table not the length its summary says is a
-    :class:`StudyError` naming it; so is a run saved as CSV by an older gazefg."""
+    :class:`StudyError` naming it. A run saved by an older gazefg, whose step table is
+    ``<key>.steps.csv``, is read from that (checked the same way)."""
     file = out / RUNS_DIR / f"{key}.json"
     try:
         summary = json.loads(file.read_text(encoding="utf-8"))
@@ -455,13 +459,15 @@ def _run_files(out: Path, key: str) -> tuple[dict[str, Any], pa.Table]:
         raise _damaged(file, exc) from None
     file = out / RUNS_DIR / f"{key}{RUN_SUFFIX}"
     try:
-        table = read_table(file)
+        try:
+            table = read_table(file)
+        except FileNotFoundError:
+            legacy = out / RUNS_DIR / f"{key}{CSV_RUN_SUFFIX}"
+            if not legacy.is_file():
+                raise
+            file = legacy
+            table = read_csv_table(file)
     except FileNotFoundError:
-        legacy = out / RUNS_DIR / f"{key}.steps.csv"
-        if legacy.is_file():
-            raise StudyError(f"{legacy}: a run saved as CSV by an older gazefg; --resume continues only "
-                             f"Parquet runs: start the study again with --overwrite (the same seeds give "
-                             f"the same runs)") from None
         raise _damaged(file, "missing") from None
     except DamagedTable as exc:
         raise _damaged(file, exc) from None
@@ -478,7 +484,9 @@ def read_run(out: Path, key: str) -> tuple[dict[str, Any], list[dict[str, Any]]]
 
 
 def assemble(out: str | Path) -> list[dict[str, Any]]:
-    """Rebuild ``summary.csv`` and ``steps.parquet`` from the finished runs, in the study's order."""
+    """Rebuild ``summary.csv`` and ``steps.parquet`` from the finished runs, in the study's order;
+    and ``steps.csv`` if there is one (a ``--csv`` export, or an older gazefg's table), so that it
+    never shows fewer runs than the Parquet table."""
     out = Path(out)
     meta = read_meta(out)
     done = finished_keys(out)
@@ -495,6 +503,8 @@ def assemble(out: str | Path) -> list[dict[str, Any]]:
     except DamagedTable as exc:
         raise StudyError(f"{out / RUNS_DIR}: {exc}") from None
     write_atomic(out / STEPS_FILE, parquet_bytes(combined))
+    if (out / CSV_FILE).is_file():
+        write_atomic(out / CSV_FILE, csv_bytes(combined))
     return summaries
 
 
@@ -530,7 +540,7 @@ def _prepare(out: Path, config: StudyConfig, plan: list[RunSpec], resume: bool, 
                 f"continue it or --overwrite to start again"
             )
         for key in finished_keys(out):  # a damaged run is reported now, not after the rest has run
-            read_run(out, key)
+            _run_files(out, key)
         differs = _first_difference(old["config"], json.loads(json.dumps(meta["config"])), "config")
         if differs is None and old["plan"] != meta["plan"]:
             differs = (f"the plan has {len(old['plan'])} runs there, {len(plan)} now" if len(old["plan"]) != len(plan)

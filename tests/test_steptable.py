@@ -11,12 +11,12 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import PAPER, ROOT, run_cli
+
 from gazefg import steptable
 from gazefg.errors import StudyError
 from gazefg.reporting import load_results, load_steps
-from gazefg.study import RunSpec, plan_runs, read_meta, read_run, run_one, run_study
+from gazefg.study import RunSpec, read_meta, read_run, run_one, run_study
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +84,8 @@ def test_load_steps_is_the_study_table_as_a_data_frame(study):
     assert isinstance(steps, pd.DataFrame) and len(steps) == 8 * 40
     results = load_results(study)
     first = steps[(steps["scenario"] == "prior-off") & (steps["policy"] == "active") & (steps["run"] == 1)]
-    np.testing.assert_array_equal(first["entropy"].to_numpy(), results.runs[("prior-off", "active", "ekf", 1)]["entropy"])
+    np.testing.assert_array_equal(first["entropy"].to_numpy(),
+                                  results.runs[("prior-off", "active", "ekf", 1)]["entropy"])
     assert list(load_steps(study, columns=["run", "t"]).columns) == ["run", "t"]
     one = load_steps(study / "runs" / "prior-off__active__ekf__001.steps.parquet")
     np.testing.assert_array_equal(one["entropy"].to_numpy(), first["entropy"].to_numpy())
@@ -121,18 +122,42 @@ def test_csv_on_request_reads_back_as_the_parquet_table(study, tmp_path):
     assert run_cli("plot", str(old), "--figures", "entropy").returncode == 0
 
 
-def test_an_older_studys_csv_runs_cannot_be_resumed_and_say_so(tmp_path):
+def test_an_older_studys_csv_runs_are_resumed_and_read(tmp_path):
+    """A study an older gazefg wrote (``runs/<key>.steps.csv`` and ``steps.csv``, no Parquet) resumes:
+    its CSV runs are read, the missing run is run, and both tables hold every run with the values a
+    fresh study has; a damaged CSV run is the one-line damaged-run error."""
     out = tmp_path / "out"
     assert run_cli("study", str(PAPER), "--out", str(out), "--runs", "1", "--executor", "inline", "--no-progress",
                    "--figures", "none").returncode == 0
-    victim = out / "runs" / "prior-off__active__ekf__000.steps.parquet"
-    victim.with_name("prior-off__active__ekf__000.steps.csv").write_bytes(
-        steptable.csv_bytes(steptable.read_table(victim)))
-    victim.unlink()
+    fresh = load_steps(out)
+    for run in (out / "runs").glob("*.steps.parquet"):  # as an older gazefg saved them
+        run.with_name(run.name.replace(".parquet", ".csv")).write_bytes(
+            steptable.csv_bytes(steptable.read_table(run)))
+        run.unlink()
+    (out / "steps.csv").write_bytes(steptable.csv_bytes(steptable.read_table(out / "steps.parquet")))
+    (out / "steps.parquet").unlink()
+    assert load_steps(out).shape == fresh.shape  # read from steps.csv
+    for name in ("prior-close__fixed__ekf__000.json", "prior-close__fixed__ekf__000.steps.csv"):
+        (out / "runs" / name).unlink()
+    done = run_cli("study", str(PAPER), "--out", str(out), "--runs", "1", "--resume", "--no-progress",
+                   "--figures", "entropy")
+    assert done.returncode == 0, done.stderr
+    assert (out / "runs" / "prior-close__fixed__ekf__000.steps.parquet").is_file()
+    untimed = lambda steps: steps[[c for c in steps.columns if not c.startswith("t_")]]  # noqa: E731
+    for table in (out / "steps.parquet", out / "steps.csv"):  # the export is kept up to date
+        resumed = load_steps(table)
+        assert list(resumed.columns) == list(fresh.columns)
+        pd.testing.assert_frame_equal(untimed(resumed), untimed(fresh), check_dtype=False)
+    victim = out / "runs" / "prior-off__active__ekf__000.steps.csv"
+    text = victim.read_text()
+    victim.write_text(text[: len(text) // 2])  # cut mid-line
     done = run_cli("study", str(PAPER), "--out", str(out), "--runs", "1", "--resume", "--no-progress")
     assert done.returncode == 2
     [line] = done.stderr.strip().splitlines()
-    assert "a run saved as CSV by an older gazefg" in line and "--overwrite" in line
+    assert line.startswith(f"gazefg: error: {victim}: a damaged run result (")
+    victim.write_text("".join(text.splitlines(keepends=True)[:-3]))  # whole lines missing at the end
+    done = run_cli("study", str(PAPER), "--out", str(out), "--runs", "1", "--resume", "--no-progress")
+    assert done.returncode == 2 and "147 step rows, its summary says 150" in done.stderr
 
 
 def test_a_study_of_scenarios_with_other_landmark_counts_has_their_union(paper_config, tmp_path):

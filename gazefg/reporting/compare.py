@@ -1,6 +1,6 @@
 """The estimator comparison of a study: consistency, error, visits, entropy, modes and cost.
 
-Drawn from a study's saved results (``steps.csv`` keeps each landmark's belief mean and covariance
+Drawn from a study's saved results (the step table keeps each landmark's belief mean and covariance
 and its true robot-frame position at every step), for studies that ran more than one estimator:
 
 - **NEES** of landmark j at step t, ``e_jᵀ Σ_j⁻¹ e_j`` with ``e_j`` the robot-frame error of its

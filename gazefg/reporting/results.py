@@ -16,7 +16,15 @@ import numpy as np
 from ..errors import ConfigError, StudyError
 from ..files import read_csv, write_atomic
 from ..scenario import Scenario, scenario_from_dict
-from ..steptable import CSV_FILE, STEPS_FILE, DamagedTable, StepFile, csv_bytes, to_numpy
+from ..steptable import (
+    CSV_FILE,
+    STEPS_FILE,
+    DamagedTable,
+    StepFile,
+    csv_bytes,
+    plain_text,
+    to_numpy,
+)
 from ..study import META_FILE, RUNS_DIR, read_meta
 
 if TYPE_CHECKING:
@@ -181,7 +189,8 @@ def load_steps(out: str | Path, columns: Sequence[str] | None = None) -> pandas.
 
     ``out`` is a study's output directory (its ``steps.parquet``, or the ``steps.csv`` of a study
     written by an older gazefg) or a step-table file (``OUT/runs/<key>.steps.parquet``, a CSV
-    export). Missing numbers are NaN, flags bool (object where some are missing), names text.
+    export). Missing numbers are NaN, flags bool (object where some are missing), names and ``seen``
+    text (pandas' string dtype), whichever file the table is read from.
     A missing or damaged table, or an unknown column, is a :class:`~gazefg.errors.StudyError`
     naming the file. pandas is imported here (and nowhere else in gazefg)."""
     import pandas  # noqa: F401  (what to_pandas converts to; imported here, so only this pays for it)
@@ -192,7 +201,7 @@ def load_steps(out: str | Path, columns: Sequence[str] | None = None) -> pandas.
         raise StudyError(f"{path} holds no step table ({STEPS_FILE} not found)"
                          if path.is_dir() else f"{path}: no such step table")
     try:
-        return StepFile(file).read(columns).to_pandas()
+        return plain_text(StepFile(file).read(columns)).to_pandas()
     except DamagedTable as exc:
         raise StudyError(f"{file}: a damaged step table ({exc})") from None
     except KeyError as exc:
