@@ -4,7 +4,6 @@ The public entry points: :class:`Rig` (cameras and modes), :func:`make_estimator
 name), the :class:`Belief` and :class:`World` protocols, and the value types they exchange.
 """
 
-from ._version import __version__
 from .belief import Belief
 from .errors import ConfigError, DeviceError, EstimatorError, GazefgError, StudyError
 from .estimators import make_estimator
@@ -16,3 +15,13 @@ __all__ = [
     "__version__", "Belief", "Camera", "ConfigError", "Control", "DeviceError", "EstimatorError",
     "GazefgError", "Observation", "Rig", "StudyError", "Truth", "World", "make_estimator",
 ]
+
+
+def __getattr__(name: str):
+    """``gazefg.__version__``, read from the installed package's metadata when first asked for
+    (``importlib.metadata`` is not imported by every command)."""
+    if name == "__version__":
+        from ._version import __version__
+
+        return __version__
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

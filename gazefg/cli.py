@@ -13,7 +13,6 @@ import importlib
 import os
 import sys
 
-from ._version import __version__
 from .errors import GazefgError
 from .signals import Terminated, exit_code, stop_on_signals
 
@@ -24,7 +23,7 @@ COMMANDS: dict[str, str] = {
     "run": "gazefg.commands.run",
     "study": "gazefg.commands.study",
     "plot": "gazefg.commands.plot",
-    "detect": "gazefg.perception.cli",
+    "detect": "gazefg.commands.detect",
     "robot": "gazefg.commands.robot",
     "log": "gazefg.commands.log",
     "calibrate-pan": "gazefg.commands.calibrate_pan",
@@ -32,10 +31,20 @@ COMMANDS: dict[str, str] = {
 }
 
 
+class _Version(argparse.Action):
+    """``--version``: the installed version, looked up only when asked for."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from ._version import __version__
+
+        print(f"gazefg {__version__}")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gazefg",
                                      description="Active gaze control of a mobile robot's cameras.")
-    parser.add_argument("--version", action="version", version=f"gazefg {__version__}")
+    parser.add_argument("--version", action=_Version, nargs=0, help="show the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module_name in COMMANDS.items():
         module = importlib.import_module(module_name)

@@ -16,7 +16,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "gazefg"
 
 #: Lowest first. An entry names a module or a subpackage (all its modules); the longest entry that
-#: matches a module decides its layer (``perception.cli`` is a command, the rest of perception a part).
+#: matches a module decides its layer.
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("foundation", ("_version", "_fastpath", "errors", "types", "files", "steptable", "registry", "signals",
                     "schema")),
@@ -28,7 +28,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("runners", ("study", "cluster", "hw")),
     ("reporting", ("reporting",)),
     ("environments", ("envs",)),
-    ("command line", ("commands", "cli", "perception.cli", "__main__")),
+    ("command line", ("commands", "cli", "__main__")),
 ]
 
 

@@ -39,9 +39,9 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..errors import ConfigError
-    from .detect import MarkerDetector, quad_side
-    from .geometry import Intrinsics, PanCamera
-    from .markers import check_marker_ids
+    from ..perception.detect import MarkerDetector, quad_side
+    from ..perception.geometry import Intrinsics, PanCamera
+    from ..perception.markers import check_marker_ids
 
     for option, value, ok, what in (("--hfov-deg", args.hfov_deg, 0.0 < args.hfov_deg < 180.0, "in (0, 180), degrees"),
                                     ("--pan-deg", args.pan_deg, np.isfinite(args.pan_deg), "a finite angle, degrees"),
