@@ -8,12 +8,15 @@ signal (a second Ctrl-C, a SIGTERM after a SIGINT) cannot cut the clean-up short
 
 from __future__ import annotations
 
+import os
 import signal
+import sys
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-__all__ = ["Terminated", "stop_on_signals", "exit_code", "worker_signals"]
+__all__ = ["Terminated", "stop_on_signals", "exit_code", "worker_signals", "die_with_parent"]
 
 
 class Terminated(KeyboardInterrupt):
@@ -58,3 +61,31 @@ def worker_signals() -> None:
     process group) is left to the parent, which stops the workers itself; SIGTERM kills."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def die_with_parent(parent_pid: int | None) -> None:
+    """Make this process (a worker forked by ``parent_pid``) end when its parent does, whatever ends
+    that (SIGKILL included): a worker whose parent was killed would otherwise block forever on its
+    pool's queue.
+
+    On Linux the kernel kills it when its parent exits (``PR_SET_PDEATHSIG``); elsewhere, and as a
+    second guard, a thread ends it once it has been re-parented. A parent that died before this
+    call took effect (this process already re-parented) ends it at once (``None``: not checked, for a
+    worker not forked by the process that asked for it)."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    parent = os.getppid()
+    if parent_pid is not None and parent != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()

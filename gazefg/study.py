@@ -15,10 +15,6 @@ import json
 import multiprocessing
 import os
 import shutil
-import signal
-import sys
-import threading
-import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import ExitStack, contextmanager
@@ -38,7 +34,7 @@ from .registry import Registry
 from .rig import Rig
 from .scenario import Scenario
 from .schema import check_value
-from .signals import worker_signals
+from .signals import die_with_parent, worker_signals
 from .steptable import (
     CSV_FILE,
     CSV_RUN_SUFFIX,
@@ -305,29 +301,10 @@ class Unseen:
 
 def _worker_init(parent_pid: int) -> None:
     """Initializer of a pool worker: it dies with the study process whatever ends that (SIGKILL
-    included), and leaves Ctrl-C to it (:func:`gazefg.signals.worker_signals`).
-
-    On Linux the kernel kills the worker when its parent exits (``PR_SET_PDEATHSIG``); elsewhere, and
-    as a second guard, a thread ends it once it has been re-parented. Without either, a worker whose
-    parent was killed blocks forever on the pool's queue."""
+    included; :func:`gazefg.signals.die_with_parent`), and leaves Ctrl-C to it
+    (:func:`gazefg.signals.worker_signals`)."""
     worker_signals()
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-    parent = os.getppid()
-    if multiprocessing.get_start_method() == "fork" and parent != parent_pid:
-        os._exit(1)  # the study process died before the line above took effect
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(0.5)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+    die_with_parent(parent_pid if multiprocessing.get_start_method() == "fork" else None)
 
 
 #: The most worker processes a local pool starts per core: a run is CPU-bound, so more workers than

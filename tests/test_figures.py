@@ -5,6 +5,8 @@ show is the one the axis names."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -170,3 +172,88 @@ def test_the_modes_figure_names_its_entropy(two_runs, tmp_path, monkeypatch):
     (fig,) = made
     ax, twin = fig.axes
     assert ax.get_xlabel() == "time [s]" and twin.get_ylabel() == ENTROPY_LABEL
+
+
+def test_students_t_quantile_is_scipys():
+    from scipy.special import stdtrit
+
+    for df in [*range(1, 201), 499, 500, 1000, 1001]:
+        for p in (0.6, 0.9, 0.95, 0.975, 0.995):
+            assert figures.student_t_quantile(p, df) == pytest.approx(stdtrit(df, p), rel=1e-11), (p, df)
+    for p, df in ((0.5, 3), (1.0, 3), (0.975, 0), (0.975, 2.5)):
+        with pytest.raises(ValueError):
+            figures.student_t_quantile(p, df)
+
+
+def _write(file, text: str):
+    """A drawing for the pool tests: writes ``file`` (from whichever process draws it)."""
+    file.write_text(text)
+    return [file]
+
+
+def _fail():
+    raise OSError(28, "No space left on device", "somewhere.png")
+
+
+def test_the_drawing_pool_gives_the_files_in_order_and_a_drawings_error(two_runs, tmp_path):
+    import functools
+
+    drawings = [functools.partial(_write, tmp_path / f"{i}.txt", str(i)) for i in range(5)]
+    with figures.DrawingPool(2, preload=two_runs.out) as pool:
+        wait = pool.start(drawings)
+        assert wait() == [tmp_path / f"{i}.txt" for i in range(5)]
+        assert [(tmp_path / f"{i}.txt").read_text() for i in range(5)] == [str(i) for i in range(5)]
+        with pytest.raises(OSError, match="No space left"):
+            pool.draw([*drawings[:2], _fail])
+        # a study's Results goes to the workers as its directory, a hand-made one whole
+        one = type(two_runs)(two_runs.out, two_runs.meta, two_runs.scenarios, two_runs.summary[:1],
+                             dict(list(two_runs.runs.items())[:1]))
+        for name in ("all", "one"):
+            (tmp_path / name).mkdir()
+        files = pool.draw([functools.partial(figures.entropy, two_runs, "prior-off", tmp_path / "all"),
+                           functools.partial(figures.entropy, one, "prior-off", tmp_path / "one")])
+        assert [f.parent.name for f in files] == ["all", "one"] and all(f.stat().st_size for f in files)
+
+
+def test_the_drawing_processes_end_with_a_killed_command(tmp_path):
+    """A command killed outright (SIGKILL) while its figures are drawn leaves no process behind."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = f"""
+import functools, os, signal, time
+from pathlib import Path
+from gazefg.reporting.figures import DrawingPool
+
+def hang(i):
+    Path({str(tmp_path)!r}, f"{{i}}.pid").write_text(f"{{os.getpid()}} {{os.getppid()}}")
+    time.sleep(120)
+
+pool = DrawingPool(2)
+pool.start([functools.partial(hang, i) for i in range(2)])
+while len(list(Path({str(tmp_path)!r}).glob("*.pid"))) < 2:
+    time.sleep(0.05)
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+    done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, timeout=120)
+    assert done.returncode == -9
+    pids = {int(pid) for f in tmp_path.glob("*.pid") for pid in f.read_text().split()}
+    assert len(pids) == 3  # the drawing process and the two workers it forked
+
+    def alive(pid: int) -> bool:
+        try:
+            state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except FileNotFoundError:
+            return False
+        return state not in ("Z", "X")
+
+    deadline = time.monotonic() + 10  # a bound for the kernel, not a speed requirement
+    while any(alive(pid) for pid in pids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    left = [pid for pid in pids if alive(pid)]
+    for pid in left:  # not to leave them running on the machine if this fails
+        os.kill(pid, signal.SIGKILL)
+    assert not left

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import sys
 
 HELP = "re-draw the figures and tables of a study from its saved results"
 
@@ -44,12 +46,12 @@ def figure_groups(text: str) -> frozenset[str]:
     return frozenset(words)
 
 
-def drawing_pool(figures: frozenset[str]):
-    """The processes that will draw ``figures``, started now (before the results are read, so that
-    their start overlaps the reading); a pool drawing nothing if no figure is asked for."""
+def drawing_pool(figures: frozenset[str], out=None):
+    """The processes that will draw ``figures`` of the study in ``out``, started now (so that their
+    start overlaps the reading of the results); a pool drawing nothing if no figure is asked for."""
     from ..reporting.figures import DrawingPool
 
-    return DrawingPool(None if figures else 1)
+    return DrawingPool(None if figures else 1, preload=out if figures else None)
 
 
 def report(results, figures: frozenset[str] = frozenset(FIGURE_GROUPS), pdf: bool = False,
@@ -57,42 +59,43 @@ def report(results, figures: frozenset[str] = frozenset(FIGURE_GROUPS), pdf: boo
     """Write tables and the ``figures`` asked for next to the results (PNG; the paper's figures also
     as PDF if ``pdf``; drawn by ``pool``, a :class:`~gazefg.reporting.figures.DrawingPool`, default
     one per core), the step table as CSV too if ``csv``, then print the summary table (files first:
-    a reader that stops early, ``| head``, must not cost them)."""
+    a reader that stops early, ``| head``, must not cost them). The figures are drawn while the
+    tables are computed, written and rendered."""
     from ..reporting.figures import DrawingPool, figure_drawings
     from ..reporting.results import write_steps_csv
-    from ..reporting.tables import group_table, print_table, write_tables
+    from ..reporting.tables import group_table, table_text, write_tables
 
-    rows = group_table(results)
-    written = write_tables(results, rows)
-    if csv:
-        written.append(write_steps_csv(results.out))
-    drawings = []
-    if figures - {"comparison"}:
-        drawings += figure_drawings(results, pdf=pdf, only=figures)
-    compared = None
-    if len(results.estimators()) > 1:  # several estimators: compare them
-        from ..reporting import compare
+    owned = DrawingPool(None if figures else 1) if pool is None else contextlib.nullcontext(pool)
+    with owned as pool:
+        waits = []
+        if figures - {"comparison"}:
+            waits.append(pool.start(figure_drawings(results, pdf=pdf, only=figures)))
+        rows = group_table(results)
+        text = ""
+        if len(results.estimators()) > 1:  # several estimators: compare them
+            from ..reporting import compare
 
-        compared = compare.comparison_table(results, rows)
-        written += compare.write_comparison(results, compared)
-        if "comparison" in figures:
-            drawings += compare.comparison_drawings(results, compared)
-    if drawings:
-        if pool is None:
-            with DrawingPool(len(drawings)) as pool:
-                written += pool.draw(drawings)
+            compared = compare.comparison_table(results, rows)
+            if "comparison" in figures:
+                waits.append(pool.start(compare.comparison_drawings(results, compared)))
+            written = compare.write_comparison(results, compared)
+            text += compare.comparison_text(results, compared)
         else:
-            written += pool.draw(drawings)
-    if compared is not None:
-        compare.print_comparison(results, compared)
-    print_table(results, rows)
+            written = []
+        written[:0] = write_tables(results, rows)
+        if csv:
+            written.append(write_steps_csv(results.out))
+        text += table_text(results, rows)
+        for wait in waits:
+            written += wait()
+    sys.stdout.write(text)
     print(f"wrote {len(written)} files under {results.out} (tables/, figures/)")
 
 
 def run(args: argparse.Namespace) -> int:
     figures = figure_groups(args.figures)
-    with drawing_pool(figures) as pool:
-        from ..reporting import load_results
+    from ..reporting import load_results  # first: the drawing process inherits what it imports
 
+    with drawing_pool(figures, args.out) as pool:
         report(load_results(args.out), figures, args.pdf, args.csv, pool)
     return 0

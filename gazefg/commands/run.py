@@ -39,6 +39,6 @@ def run(args: argparse.Namespace) -> int:
                         estimator=args.estimator, steps=args.steps)
     spec = RunSpec(config.scenarios[0].name, config.study.policies[0], config.study.estimators[0], 0, args.seed)
     run_study(config, args.out, overwrite=args.overwrite, executor="inline", progress=False, specs=[spec])
-    with drawing_pool(figures) as pool:
+    with drawing_pool(figures, args.out) as pool:
         report(load_results(args.out), figures, args.pdf, args.csv, pool)
     return 0

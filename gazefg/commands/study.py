@@ -62,6 +62,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"gazefg: {what}; finished runs are kept in {args.out} — rerun with --resume to continue",
               file=sys.stderr)
         return exit_code(exc)
-    with drawing_pool(figures) as pool:
+    with drawing_pool(figures, args.out) as pool:
         report(load_results(args.out), figures, args.pdf, args.csv, pool)
     return 0

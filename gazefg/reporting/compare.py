@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -36,10 +37,11 @@ import numpy as np
 
 from .figures import Drawing, draw, marginal_entropy, save_figure
 from .results import Results
-from .tables import group_table, print_tables, write_table
+from .tables import group_table, render_tables, write_table
 
 __all__ = ["landmark_errors", "nees_band", "sign_test", "comparison_table", "print_comparison",
-           "write_comparison", "comparison_drawings", "draw_comparison", "report_comparison"]
+           "comparison_text", "write_comparison", "comparison_drawings", "draw_comparison",
+           "report_comparison"]
 
 #: χ²(2) interval holding one NEES value 95 % of the time (the χ²(2) quantile is −2 ln(1 − q)).
 NEES_LOW, NEES_HIGH = -2.0 * math.log1p(-0.025), -2.0 * math.log1p(-0.975)
@@ -198,12 +200,17 @@ def _cells(row: dict[str, Any], mode_names: list[str]) -> list[str]:
             f"{row['decide_p50_ms']:.2f} / {row['decide_p95_ms']:.2f}"]
 
 
+def comparison_text(results: Results, rows: list[dict[str, Any]]) -> str:
+    """The comparison table as :func:`print_comparison` prints it, one table per scenario."""
+    mode_names = results.mode_names
+    return render_tables(f"{results.meta['config']['study']['name']}: estimators compared",
+                         _HEADERS, [_cells(r, mode_names) for r in rows],
+                         left=("policy", "estimator", "modes [%]"), width=200)
+
+
 def print_comparison(results: Results, rows: list[dict[str, Any]]) -> None:
     """The comparison table on the terminal, one table per scenario."""
-    mode_names = results.mode_names
-    print_tables(f"{results.meta['config']['study']['name']}: estimators compared", _HEADERS,
-                 [_cells(r, mode_names) for r in rows], left=("policy", "estimator", "modes [%]"),
-                 width=200)
+    sys.stdout.write(comparison_text(results, rows))
 
 
 def write_comparison(results: Results, rows: list[dict[str, Any]]) -> list[Path]:

@@ -30,7 +30,7 @@ import numpy as np
 
 from ..files import write_atomic
 from ..models import gaussian_entropy
-from ..signals import worker_signals
+from ..signals import die_with_parent, worker_signals
 from .results import Results
 
 if TYPE_CHECKING:
@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 
 __all__ = ["FIGURES", "Drawing", "DrawingPool", "draw", "draw_all", "figure_drawings",
            "trajectories", "entropy", "modes", "confidence_ellipse", "save_figure",
-           "marginal_entropy", "ENTROPY_LABEL", "MIN_RUNS_FOR_CI"]
+           "marginal_entropy", "student_t_quantile", "ENTROPY_LABEL", "MIN_RUNS_FOR_CI"]
 
 #: The entropy axis of every figure (see the module's docstring).
 ENTROPY_LABEL = "Σ of the landmarks' marginal entropies [nats]"
@@ -86,6 +86,39 @@ def marginal_entropy(run: dict[str, np.ndarray], n_landmarks: int) -> np.ndarray
     rows = np.stack((sxx, sxy), axis=-1), np.stack((sxy, syy), axis=-1)
     covs = np.stack(rows, axis=-2)  # (T, N, 2, 2)
     return np.sum(gaussian_entropy(covs), axis=-1)
+
+
+def student_t_quantile(p: float, df: int) -> float:
+    """The ``p`` quantile of Student's t distribution with ``df`` (an integer ≥ 1) degrees of
+    freedom, ``0.5 < p < 1`` (what ``scipy.stats.t.ppf`` gives, without importing scipy).
+
+    ``P(|T| ≤ √df·tan θ)`` is a finite sum for integer ``df`` (Abramowitz & Stegun 26.7.3–4: odd
+    ``df``, (2/π)(θ + sin θ Σ_k c_k cos^(2k+1) θ); even, sin θ Σ_k c_k cos^(2k) θ) and increases
+    with θ in (0, π/2), so θ is found by bisection to the last bit."""
+    if not (0.5 < p < 1.0) or df < 1 or int(df) != df:
+        raise ValueError(f"need 0.5 < p < 1 and an integer df >= 1, got p = {p}, df = {df}")
+    df, target = int(df), 2.0 * p - 1.0
+
+    def central(theta: float) -> float:  # P(|T| <= sqrt(df) tan theta)
+        c2, s = math.cos(theta) ** 2, math.sin(theta)
+        if df % 2:
+            term = total = math.cos(theta)
+            for k in range(1, (df - 1) // 2):
+                term *= c2 * (2 * k) / (2 * k + 1)
+                total += term
+            return 2.0 / math.pi * (theta + (s * total if df > 1 else 0.0))
+        term = total = 1.0
+        for k in range(1, df // 2):
+            term *= c2 * (2 * k - 1) / (2 * k)
+            total += term
+        return s * total
+
+    lo, hi = 0.0, math.pi / 2
+    while True:
+        mid = 0.5 * (lo + hi)
+        if not lo < mid < hi:
+            return math.sqrt(df) * math.tan(mid)
+        lo, hi = (mid, hi) if central(mid) < target else (lo, mid)
 
 
 def _figure(width_in: float, height_in: float) -> Figure:
@@ -159,9 +192,8 @@ def entropy(results: Results, scenario: str, folder: Path, pdf: bool = False) ->
             continue
         mean = h.mean(axis=0)
         if len(runs) >= MIN_RUNS_FOR_CI:
-            from scipy.special import stdtrit  # Student's t quantile (what scipy.stats.t.ppf calls)
-
-            half = stdtrit(len(runs) - 1, 0.975) * h.std(axis=0, ddof=1) / np.sqrt(len(runs))
+            t975 = student_t_quantile(0.975, len(runs) - 1)
+            half = t975 * h.std(axis=0, ddof=1) / np.sqrt(len(runs))
             ax.fill_between(t, mean - half, mean + half, color=colour, alpha=0.2, lw=0,
                             label=f"{name}, 95 % CI of the mean")
         else:
@@ -253,16 +285,38 @@ def draw_all(results: Results, pdf: bool = False,
     return draw(figure_drawings(results, pdf, only), jobs=1)
 
 
-def _start_drawing() -> None:
-    """Initializer of a drawing worker: Ctrl-C is left to the command (it stops the pool), and
-    matplotlib's renderer is imported and its fonts loaded before the first figure arrives."""
+def _start_drawing(parent_pid: int, preload: str | None) -> None:
+    """Initializer of the drawing process: Ctrl-C is left to the command (it stops the pool), and
+    the process ends with the command whatever ends that; matplotlib's renderer is imported, its
+    fonts loaded and the study ``preload`` (a directory) read, so that the workers it forks for
+    each batch of drawings (:func:`_draw_all`) start with all of that."""
     worker_signals()
+    die_with_parent(parent_pid)
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(1.0, 1.0))
-    fig.subplots().set_title("warm-up")
+    fig.subplots().set_title("warm-up [s]")
     FigureCanvasAgg(fig).draw()
+    if preload is not None:
+        from .results import _reloaded
+
+        try:
+            _reloaded(preload)  # what the drawings' pickled Results unpickle to
+        except Exception:  # noqa: BLE001 — a damaged study is reported by the command itself
+            pass
+
+
+def _draw_all(drawings: list[Drawing], jobs: int) -> list[list[Path]]:
+    """In the drawing process: ``drawings`` drawn by ``jobs`` workers forked from it (here if there
+    is one job or one drawing)."""
+    jobs = min(jobs, len(drawings))
+    if jobs <= 1:
+        return [drawing() for drawing in drawings]
+    fork = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(jobs, mp_context=fork, initializer=die_with_parent,
+                             initargs=(os.getpid(),)) as workers:
+        return list(workers.map(_draw_one, drawings))
 
 
 def _draw_one(drawing: Drawing) -> list[Path]:
@@ -277,27 +331,40 @@ def _cores() -> int:
 
 
 class DrawingPool:
-    """Processes that draw figures: forked when the pool is made (``jobs``, default one per core),
-    so that their start — and each one's import of matplotlib, its most expensive part — runs while
-    the command reads the results. Drawings go to them pickled (a :class:`~.results.Results` is
-    pickled as its directory and read again there, the columns a figure uses only). With one job,
-    or where the platform does not fork, figures are drawn in the calling process. Use it as a
-    context manager (the workers end on leaving it)."""
+    """Processes that draw figures, started when the pool is made so that their start overlaps the
+    command's reading of the results: one drawing process, forked at once, imports matplotlib (the
+    most expensive part of a figure), loads its fonts and reads the study ``preload`` (its
+    directory, optional); for each batch of drawings it forks ``jobs`` workers (default one per
+    core) that inherit all of it — matplotlib is imported once, not once per worker. Drawings go to
+    them pickled (a :class:`~.results.Results` is pickled as its directory, and unpickles to the one
+    read there). Every one of these processes ends with the command, whatever ends that. With one
+    job, or where the platform does not fork, figures are drawn in the calling process. Use it as a
+    context manager (the processes end on leaving it)."""
 
-    def __init__(self, jobs: int | None = None):
+    def __init__(self, jobs: int | None = None, preload: str | Path | None = None):
         self.jobs = max(1, jobs or _cores())
         self._pool: ProcessPoolExecutor | None = None
         if self.jobs > 1 and "fork" in multiprocessing.get_all_start_methods():
             fork = multiprocessing.get_context("fork")
-            self._pool = ProcessPoolExecutor(self.jobs, mp_context=fork, initializer=_start_drawing)
-            self._pool.submit(int)  # a fork pool starts all its workers at the first submission
+            where = None if preload is None else str(Path(preload))  # as load_results has it
+            self._pool = ProcessPoolExecutor(1, mp_context=fork, initializer=_start_drawing,
+                                             initargs=(os.getpid(), where))
+            self._pool.submit(int)  # start it now
 
     def draw(self, drawings: list[Drawing]) -> list[Path]:
         """Draw ``drawings`` (on the workers, as they free up); the files written, in the order of
         ``drawings``."""
-        if self._pool is None or len(drawings) <= 1:
-            return [file for drawing in drawings for file in drawing()]
-        return [file for files in self._pool.map(_draw_one, drawings) for file in files]
+        return self.start(drawings)()
+
+    def start(self, drawings: list[Drawing]) -> Callable[[], list[Path]]:
+        """Have ``drawings`` drawn while the caller goes on; returns the call that waits for them
+        and gives the files written, in the order of ``drawings`` (a drawing's error is raised
+        there). Without worker processes they are drawn now."""
+        if self._pool is None or not drawings:
+            files = [file for drawing in drawings for file in drawing()]
+            return lambda: files
+        future = self._pool.submit(_draw_all, drawings, self.jobs)
+        return lambda: [file for files in future.result() for file in files]
 
     def close(self) -> None:
         if self._pool is not None:

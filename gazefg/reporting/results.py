@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import csv
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -50,8 +50,9 @@ class Results:
             a mapping column → array over steps (:class:`RunSteps`; types as
             :func:`gazefg.steptable.to_numpy` gives them).
 
-    Pickled, a ``Results`` is its directory: unpickled in another process (a figure worker), it
-    is read from there again (once per process).
+    Pickled, a ``Results`` that :func:`load_results` made is its directory: unpickled in another
+    process (a figure worker), it is read from there again (once per process). One made otherwise
+    (a subset of a study's runs, say) is pickled whole, its step tables as arrays.
     """
 
     out: Path
@@ -59,6 +60,8 @@ class Results:
     scenarios: dict[str, Scenario]
     summary: list[dict[str, str]]
     runs: dict[RunKey, Mapping[str, np.ndarray]]
+    #: The directory this was read from as a whole by :func:`load_results` (None: made otherwise).
+    loaded_from: str | None = field(default=None, repr=False)
 
     def groups(self) -> list[Group]:
         """(scenario, policy, estimator) in the study's order."""
@@ -85,7 +88,10 @@ class Results:
         return float(self.meta["config"]["study"]["dt"])
 
     def __reduce__(self):
-        return _reloaded, (str(self.out),)
+        if self.loaded_from is not None:
+            return _reloaded, (self.loaded_from,)
+        return Results, (self.out, self.meta, self.scenarios, self.summary,
+                         {key: dict(run) for key, run in self.runs.items()})
 
 
 @lru_cache(maxsize=4)
@@ -180,7 +186,7 @@ def load_results(out: str | Path) -> Results:
             raise damaged(exc) from None
         columns = _Columns(source, damaged)
         runs = {key: RunSteps(columns, at) for key, at in rows.items()}
-    return Results(out, meta, scenarios, summary, runs)
+    return Results(out, meta, scenarios, summary, runs, loaded_from=str(out))
 
 
 def load_steps(out: str | Path, columns: Sequence[str] | None = None) -> pandas.DataFrame:

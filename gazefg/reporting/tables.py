@@ -3,6 +3,7 @@ Markdown."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +12,8 @@ import numpy as np
 from ..files import csv_text, write_atomic
 from .results import Results
 
-__all__ = ["group_table", "print_table", "write_tables", "print_tables", "write_table"]
+__all__ = ["group_table", "print_table", "table_text", "write_tables", "print_tables",
+           "render_tables", "write_table"]
 
 
 def group_table(results: Results) -> list[dict[str, Any]]:
@@ -53,28 +55,35 @@ def _headers(n_landmarks: int) -> list[str]:
             *[f"L{j} seen [step] (runs)" for j in range(1, n_landmarks + 1)]]
 
 
-def print_tables(title: str, headers: list[str], cells: list[list[str]],
-                 left: tuple[str, ...] = ("policy", "estimator"), width: int = 140) -> None:
-    """Print rows of ``cells`` (first cell: the scenario) as one rich table per scenario, with as
-    many of ``headers`` as that scenario's rows have cells (scenarios may track fewer landmarks)."""
+def render_tables(title: str, headers: list[str], cells: list[list[str]],
+                  left: tuple[str, ...] = ("policy", "estimator"), width: int = 140) -> str:
+    """What :func:`print_tables` prints, as text (with the terminal's styles when standard output
+    is one; else ``width`` columns wide), so that a command can render it while it waits for its
+    figures and print it after them."""
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
 
-    class _Console(Console):
-        def on_broken_pipe(self) -> None:
-            # rich would exit with 1; gazefg's entry point ends quietly with 0
-            raise BrokenPipeError
+    console = Console(width=None if Console().is_terminal else width)
+    with console.capture() as captured:
+        for scenario in dict.fromkeys(c[0] for c in cells):
+            table = Table(title=f"{title} — {scenario}")
+            for h in headers[1 : max(len(c) for c in cells if c[0] == scenario)]:
+                table.add_column(escape(h), justify="left" if h in left else "right")
+            for c in cells:
+                if c[0] == scenario:
+                    table.add_row(*c[1:])
+            console.print(table)
+    return captured.get()
 
-    console = _Console(width=None if Console().is_terminal else width)
-    for scenario in dict.fromkeys(c[0] for c in cells):
-        table = Table(title=f"{title} — {scenario}")
-        for h in headers[1 : max(len(c) for c in cells if c[0] == scenario)]:
-            table.add_column(escape(h), justify="left" if h in left else "right")
-        for c in cells:
-            if c[0] == scenario:
-                table.add_row(*c[1:])
-        console.print(table)
+
+def print_tables(title: str, headers: list[str], cells: list[list[str]],
+                 left: tuple[str, ...] = ("policy", "estimator"), width: int = 140) -> None:
+    """Print rows of ``cells`` (first cell: the scenario) as one rich table per scenario, with as
+    many of ``headers`` as that scenario's rows have cells (scenarios may track fewer landmarks).
+    A reader that went away (``| head``) is a ``BrokenPipeError``, which gazefg's entry point ends
+    quietly on."""
+    sys.stdout.write(render_tables(title, headers, cells, left, width))
 
 
 def write_table(folder: Path, stem: str, rows: list[dict[str, Any]], headers: list[str],
@@ -94,11 +103,17 @@ def _all_cells(results: Results, rows: list[dict[str, Any]]) -> list[list[str]]:
     return [_cells(r, results.scenarios[r["scenario"]].n_landmarks) for r in rows]
 
 
+def table_text(results: Results, rows: list[dict[str, Any]]) -> str:
+    """The summary per scenario, policy and estimator as :func:`print_table` prints it."""
+    n = max((s.n_landmarks for s in results.scenarios.values()), default=0)
+    return render_tables(results.meta["config"]["study"]["name"], _headers(n),
+                         _all_cells(results, rows))
+
+
 def print_table(results: Results, rows: list[dict[str, Any]]) -> None:
     """The summary per scenario, policy and estimator, on the terminal (first sightings: median
     step)."""
-    n = max((s.n_landmarks for s in results.scenarios.values()), default=0)
-    print_tables(results.meta["config"]["study"]["name"], _headers(n), _all_cells(results, rows))
+    sys.stdout.write(table_text(results, rows))
 
 
 def write_tables(results: Results, rows: list[dict[str, Any]]) -> list[Path]:
