@@ -30,6 +30,7 @@ it (subprocess, wall clock), with ``--jobs 1`` and ``--jobs 2`` interleaved ``--
 times, and reports the medians, their ratio and the load average.
 
     python bench/scale.py [--json FILE] [--sizes 4 16 64 256] [--big] [--steps 100] [--study]
+    python bench/scale.py --study-only [--study-repeats 3] [--study-runs R] [--json FILE]
 """
 
 from __future__ import annotations
@@ -254,73 +255,82 @@ def main() -> None:
     parser.add_argument("--study", action="store_true", help="also time studies/paper-precise.toml with 1 and 2 processes")
     parser.add_argument("--study-runs", type=int, help="runs per scenario and policy for --study (default: the config's)")
     parser.add_argument("--study-repeats", type=int, default=3, help="interleaved repetitions of --study")
+    parser.add_argument("--study-only", action="store_true", help="time only the study (implies --study)")
     args = parser.parse_args()
+    args.study = args.study or args.study_only
     sizes = sorted(set(args.sizes + ([1024] if args.big else [])))
 
     rig = Rig.paper()
     results: dict = {"sizes": sizes, "steps": args.steps, "cpu_count": os.cpu_count(),
                      "load_average_start": os.getloadavg()[0], "runs": {}}
-    head = (f"{'N':>5} {'estimator':<18} {'version':<10} {'obs/st':>6} {'step':>8} {'p95':>8} {'entropy':>9} "
-            f"{'K=10':>8} {'K=100':>8}")
-    print(head + "\n" + "-" * len(head))
-    for n in sizes:
-        for name, label, params in VARIANTS:
-            for dense in ([False] if args.no_dense else [False, True]):
-                steps = dense_steps(n, args.steps, args.dense_steps) if dense else args.steps
-                row = summarise(run(name, params, n, steps, rig, dense))
-                version = "dense" if dense else "structured"
-                results["runs"][f"{label} {version} N={n}"] = {"estimator": name, "label": label, "version": version,
-                                                             "n_landmarks": n, **row}
-                print(f"{n:>5} {label:<18} {version:<10} {row['observations_per_step']:>6.2f} {row['step_p50_ms']:>8.3f} "
-                      f"{row['step_p95_ms']:>8.2f} {row['entropy_p50_ms']:>9.3f} {row['decide10_p50_ms']:>8.3f} "
-                      f"{row['decide100_p50_ms']:>8.3f}", flush=True)
-    print("(CPU milliseconds, medians over the steps; step = update + predict + landmarks(); decision = "
-          "ActivePolicy.choose, six modes, current + next landmark)")
-
-    def get(label: str, version: str, n: int, metric: str) -> float | None:
-        row = results["runs"].get(f"{label} {version} N={n}")
-        return None if row is None else row[f"{metric}_p50_ms"]
-
-    print(f"\nfitted exponents b (cost ~ N^b, N ≥ 16; dense in brackets) and dense / structured at N = {sizes[-1]}:")
-    exponents: dict = {}
-
-    def shown(b: float | None) -> str:
-        return "  –  " if b is None else f"{b:5.2f}"
-
-    for _, label, _ in VARIANTS:
-        for version in ("structured", "dense"):
-            for metric in METRICS:
-                values = [get(label, version, n, metric) for n in sizes]
-                if None not in values:
-                    exponents[f"{label} {version} {metric}"] = exponent(sizes, values)
-        cells = []
-        for metric in METRICS:
-            fast, slow = get(label, "structured", sizes[-1], metric), get(label, "dense", sizes[-1], metric)
-            ratio = f"{slow / fast:6.1f}×" if fast and slow else "   –   "
-            cells.append(f"{metric} {shown(exponents.get(f'{label} structured {metric}'))} "
-                         f"({shown(exponents.get(f'{label} dense {metric}'))}) {ratio}")
-        print(f"  {label:<18} " + " | ".join(cells))
-    results["exponents"] = exponents
-
     targets = []
-    if 256 in sizes:
-        for label, limit in (("ekf-slam", 5.0), (f"smoother (lag {LAG})", 10.0)):
-            targets.append((f"{label} step at N = 256 ≤ {limit:g} ms", get(label, "structured", 256, "step"), limit))
-        ekf = get("ekf", "structured", 256, "step")
-        for _, label, _ in VARIANTS[1:]:
-            targets.append((f"{label} step / ekf step at N = 256 ≤ 10", get(label, "structured", 256, "step") / ekf, 10.0))
-        if 4 in sizes:
-            for _, label, _ in VARIANTS:
-                for k in SAMPLES:
-                    ratio = get(label, "structured", 256, f"decide{k}") / get(label, "structured", 4, f"decide{k}")
-                    targets.append((f"{label} decision K = {k}: N = 256 / N = 4 ≤ 2", ratio, 2.0))
-    if 1024 in sizes:
-        for _, label, _ in VARIANTS[1:]:
-            targets.append((f"{label} step at N = 1024 ≤ 50 ms", get(label, "structured", 1024, "step"), 50.0))
+    if not args.study_only:
+        head = (f"{'N':>5} {'estimator':<18} {'version':<10} {'obs/st':>6} {'step':>8} {'p95':>8} {'entropy':>9} "
+                f"{'K=10':>8} {'K=100':>8}")
+        print(head + "\n" + "-" * len(head))
+        for n in sizes:
+            for name, label, params in VARIANTS:
+                for dense in ([False] if args.no_dense else [False, True]):
+                    steps = dense_steps(n, args.steps, args.dense_steps) if dense else args.steps
+                    row = summarise(run(name, params, n, steps, rig, dense))
+                    version = "dense" if dense else "structured"
+                    results["runs"][f"{label} {version} N={n}"] = {"estimator": name, "label": label,
+                                                                 "version": version,
+                                                                 "n_landmarks": n, **row}
+                    print(f"{n:>5} {label:<18} {version:<10} {row['observations_per_step']:>6.2f} "
+                          f"{row['step_p50_ms']:>8.3f} "
+                          f"{row['step_p95_ms']:>8.2f} {row['entropy_p50_ms']:>9.3f} {row['decide10_p50_ms']:>8.3f} "
+                          f"{row['decide100_p50_ms']:>8.3f}", flush=True)
+        print("(CPU milliseconds, medians over the steps; step = update + predict + landmarks(); decision = "
+              "ActivePolicy.choose, six modes, current + next landmark)")
+
+        def get(label: str, version: str, n: int, metric: str) -> float | None:
+            row = results["runs"].get(f"{label} {version} N={n}")
+            return None if row is None else row[f"{metric}_p50_ms"]
+
+        print(f"\nfitted exponents b (cost ~ N^b, N ≥ 16; dense in brackets) and dense / structured at "
+              f"N = {sizes[-1]}:")
+        exponents: dict = {}
+
+        def shown(b: float | None) -> str:
+            return "  –  " if b is None else f"{b:5.2f}"
+
+        for _, label, _ in VARIANTS:
+            for version in ("structured", "dense"):
+                for metric in METRICS:
+                    values = [get(label, version, n, metric) for n in sizes]
+                    if None not in values:
+                        exponents[f"{label} {version} {metric}"] = exponent(sizes, values)
+            cells = []
+            for metric in METRICS:
+                fast, slow = get(label, "structured", sizes[-1], metric), get(label, "dense", sizes[-1], metric)
+                ratio = f"{slow / fast:6.1f}×" if fast and slow else "   –   "
+                cells.append(f"{metric} {shown(exponents.get(f'{label} structured {metric}'))} "
+                             f"({shown(exponents.get(f'{label} dense {metric}'))}) {ratio}")
+            print(f"  {label:<18} " + " | ".join(cells))
+        results["exponents"] = exponents
+
+        if 256 in sizes:
+            for label, limit in (("ekf-slam", 5.0), (f"smoother (lag {LAG})", 10.0)):
+                targets.append((f"{label} step at N = 256 ≤ {limit:g} ms", get(label, "structured", 256, "step"),
+                                limit))
+            ekf = get("ekf", "structured", 256, "step")
+            for _, label, _ in VARIANTS[1:]:
+                targets.append((f"{label} step / ekf step at N = 256 ≤ 10",
+                                get(label, "structured", 256, "step") / ekf, 10.0))
+            if 4 in sizes:
+                for _, label, _ in VARIANTS:
+                    for k in SAMPLES:
+                        ratio = get(label, "structured", 256, f"decide{k}") / get(label, "structured", 4, f"decide{k}")
+                        targets.append((f"{label} decision K = {k}: N = 256 / N = 4 ≤ 2", ratio, 2.0))
+        if 1024 in sizes:
+            for _, label, _ in VARIANTS[1:]:
+                targets.append((f"{label} step at N = 1024 ≤ 50 ms", get(label, "structured", 1024, "step"), 50.0))
 
     if args.study:
         print("\nstudy throughput (wall clock, gazefg study studies/paper-precise.toml):")
-        results["study"] = study_throughput(ROOT / "studies" / "paper-precise.toml", args.study_runs, args.study_repeats)
+        results["study"] = study_throughput(ROOT / "studies" / "paper-precise.toml", args.study_runs,
+                                            args.study_repeats)
         s = results["study"]
         print(f"  1 process {s['median_1_s']:.1f} s, 2 processes {s['median_2_s']:.1f} s (medians of "
               f"{args.study_repeats}): {s['speedup']:.2f}×")
