@@ -218,13 +218,14 @@ class ServosConfig:
     tolerance_deg: Positive = 1.0
     settle_timeout_s: _Seconds = 0.5
     retries: Annotated[int, Check(ge=0, le=10, unit="(repeats of a lost answer)")] = 3
+    latency_timer_ms: Annotated[float, Check(ge=1, le=1000, unit="ms")] = 16.0
 
     def pans_options(self) -> dict[str, Any]:
         """The keywords of :class:`~gazefg.hw.dynamixel.DynamixelPans` (angles in rad)."""
         return {"port": self.port, "baudrate": self.baudrate, "gaze_min_rad": float(np.deg2rad(self.gaze_min_deg)),
                 "gaze_max_rad": float(np.deg2rad(self.gaze_max_deg)),
                 "tolerance_rad": float(np.deg2rad(self.tolerance_deg)), "settle_timeout_s": self.settle_timeout_s,
-                "retries": self.retries}
+                "retries": self.retries, "latency_timer_ms": self.latency_timer_ms}
 
 
 @dataclass(frozen=True)

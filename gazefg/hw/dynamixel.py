@@ -73,6 +73,18 @@ def hardware_error_text(bits: int) -> str:
     return ", ".join(words) or f"status 0x{bits:02x}"
 
 
+def _port_handler(sdk, port: str, latency_timer_ms: float):
+    """The SDK's ``PortHandler`` of ``port``, waiting for each status packet as the adapter's latency
+    timer says (the SDK hard-codes 16 ms)."""
+
+    class Port(sdk.PortHandler):
+        def setPacketTimeout(self, packet_length):  # the SDK's formula with this latency timer
+            self.packet_start_time = self.getCurrentTime()
+            self.packet_timeout = self.tx_time_per_byte * packet_length + 2.0 * latency_timer_ms + 2.0
+
+    return Port(port)
+
+
 class DynamixelPans:
     """The pan mounts of the cameras, one Dynamixel each, in the order of the rig's cameras.
 
@@ -86,7 +98,10 @@ class DynamixelPans:
         tolerance_rad: a pan is settled when within this of its goal and no longer moving.
         settle_timeout_s: default bound on :meth:`wait_settled`.
         retries: how often a transaction whose answer was lost is repeated before it counts as failed
-            (each lost answer costs the SDK's packet timeout, ≈ 35 ms at 1 Mbit/s).
+            (each lost answer costs the packet timeout, ≈ 35 ms at 1 Mbit/s with a 16 ms latency timer).
+        latency_timer_ms: the USB adapter's latency timer, ms: a status packet is waited for twice
+            this + 2 ms + its transfer time (the SDK's rule; the SDK assumes 16 ms, the FTDI default
+            — an adapter set to 1 ms answers sooner). An emulated bus in a busy process needs more.
 
     Attributes:
         retried: transactions repeated so far because their answer was lost (cumulative).
@@ -94,7 +109,8 @@ class DynamixelPans:
 
     def __init__(self, port: str, ids: Sequence[int], offsets_rad: Sequence[float] | None = None,
                  gaze_min_rad: float = -np.pi / 2, gaze_max_rad: float = np.pi / 2, baudrate: int = 1_000_000,
-                 tolerance_rad: float = np.deg2rad(1.0), settle_timeout_s: float = 0.5, retries: int = 3):
+                 tolerance_rad: float = np.deg2rad(1.0), settle_timeout_s: float = 0.5, retries: int = 3,
+                 latency_timer_ms: float = 16.0):
         import dynamixel_sdk as sdk  # the [hw] extra
 
         self._sdk = sdk
@@ -113,7 +129,7 @@ class DynamixelPans:
         self.retries = int(retries)
         self.retried = 0
         self._goal_rad = np.zeros(len(self.ids))
-        self._port = sdk.PortHandler(self.port_name)
+        self._port = _port_handler(sdk, self.port_name, float(latency_timer_ms))
         self._packets = sdk.PacketHandler(2.0)
         try:
             opened = self._port.openPort()

@@ -14,7 +14,7 @@ import pytest
 pytest.importorskip("dynamixel_sdk")
 pytest.importorskip("roslibpy")
 
-from gazefg.hw.emulators.dynamixel import DynamixelEmulator  # noqa: E402
+from gazefg.hw.emulators.dynamixel import LATENCY_TIMER_MS, DynamixelEmulator  # noqa: E402
 from gazefg.hw.emulators.cameras import bullet_intrinsics  # noqa: E402
 from gazefg.hw.emulators.rosbridge import FakeRosbridge  # noqa: E402
 from gazefg.sim.bullet import robot_rig  # noqa: E402
@@ -33,6 +33,11 @@ prior_mean = [2.0, 0.4]
 prior_var = 0.05
 marker_id = 2
 """
+
+
+#: ``[servos] latency_timer_ms`` of the tests (the emulated bus answers from a thread of the test
+#: process: see :data:`~gazefg.hw.emulators.dynamixel.LATENCY_TIMER_MS`).
+LATENCY_MS = LATENCY_TIMER_MS
 
 
 @pytest.fixture
@@ -86,6 +91,7 @@ def write_config(folder: Path, bus: DynamixelEmulator, fake: FakeRosbridge, came
         [servos]
         port = "{bus.port}"
         settle_timeout_s = 0.2
+        latency_timer_ms = {LATENCY_MS}
         {servos_extra}
 
         [base]

@@ -57,10 +57,12 @@ def _bar_direction(k, image):
 def test_pan_offsets_are_found_by_centring_the_marker(servo_bus):
     from gazefg.hw.dynamixel import DynamixelPans
 
+    from .conftest import LATENCY_MS
+
     true_offsets = np.deg2rad([3.0, -2.0, 5.5])
     mounts = [(0.0, 0.075), (0.0, 0.0), (0.0, -0.075)]
     marker = (2.0, 0.0)
-    pans = DynamixelPans(servo_bus.port, (1, 2, 3))
+    pans = DynamixelPans(servo_bus.port, (1, 2, 3), latency_timer_ms=LATENCY_MS)
     try:
         offsets = calibrate_pans(pans, _BarCameras(servo_bus, true_offsets, mounts, marker), _bar_direction,
                                  mounts, marker)

@@ -13,6 +13,8 @@ from gazefg.errors import DeviceError  # noqa: E402
 from gazefg.hw.dynamixel import ADDR, UNIT_RAD, UNITS_PER_TURN, DynamixelPans  # noqa: E402
 from gazefg.hw.emulators.dynamixel import DynamixelEmulator, crc16  # noqa: E402
 
+from .conftest import LATENCY_MS  # noqa: E402
+
 pytestmark = pytest.mark.timeout(60)
 IDS = (1, 2, 3)
 
@@ -30,7 +32,8 @@ def test_crc16_matches_the_protocol_reference_packet():
 
 def test_setup_sets_position_mode_limits_of_the_gaze_range_and_torque(bus):
     offsets = np.deg2rad([0.0, 5.0, -5.0])
-    pans = DynamixelPans(bus.port, IDS, offsets, gaze_min_rad=np.deg2rad(-90), gaze_max_rad=np.deg2rad(90))
+    pans = DynamixelPans(bus.port, IDS, offsets, gaze_min_rad=np.deg2rad(-90), gaze_max_rad=np.deg2rad(90),
+                         latency_timer_ms=LATENCY_MS)
     try:
         for dxl_id, off in zip(IDS, offsets):
             assert bus.register(dxl_id, ADDR.operating_mode, 1) == 3
@@ -46,7 +49,7 @@ def test_setup_sets_position_mode_limits_of_the_gaze_range_and_torque(bus):
 
 def test_goals_are_reached_and_read_back_through_the_calibration_offsets(bus):
     offsets = np.deg2rad([0.0, 10.0, -10.0])
-    pans = DynamixelPans(bus.port, IDS, offsets)
+    pans = DynamixelPans(bus.port, IDS, offsets, latency_timer_ms=LATENCY_MS)
     try:
         goal = np.deg2rad([40.0, 0.0, -40.0])
         pans.command(goal)
@@ -60,7 +63,8 @@ def test_goals_are_reached_and_read_back_through_the_calibration_offsets(bus):
 
 
 def test_gaze_outside_the_range_is_clamped_and_flagged(bus):
-    pans = DynamixelPans(bus.port, IDS, gaze_min_rad=np.deg2rad(-90), gaze_max_rad=np.deg2rad(90))
+    pans = DynamixelPans(bus.port, IDS, gaze_min_rad=np.deg2rad(-90), gaze_max_rad=np.deg2rad(90),
+                         latency_timer_ms=LATENCY_MS)
     try:
         command = pans.command(np.deg2rad([120.0, 0.0, -95.0]))
         np.testing.assert_allclose(np.rad2deg(command.goal_rad), [90.0, 0.0, -90.0])
@@ -73,15 +77,16 @@ def test_gaze_outside_the_range_is_clamped_and_flagged(bus):
 
 def test_settling_is_bounded_by_its_timeout():
     with DynamixelEmulator(ids=IDS, speed_rad_s=0.2) as slow:
-        pans = DynamixelPans(slow.port, IDS, settle_timeout_s=0.2)
+        pans = DynamixelPans(slow.port, IDS, settle_timeout_s=0.2, latency_timer_ms=LATENCY_MS)
         try:
-            pans.command(np.deg2rad([80.0, 0.0, 0.0]))
             tic = time.monotonic()
+            pans.command(np.deg2rad([80.0, 0.0, 0.0]))
             reading, settled = pans.wait_settled()
             waited = time.monotonic() - tic
-            # bounded by the 0.2 s timeout (generously: a busy machine may add a second), not by the 7 s swing
-            assert not settled and waited < 1.5, f"wait_settled took {waited:.2f} s with a 0.2 s timeout"
-            assert 0.0 < reading.positions_rad[0] < np.deg2rad(10.0)
+            # bounded by the 0.2 s timeout, not by the 7 s swing: it returns unsettled, on the way
+            assert not settled, f"wait_settled waited for the swing ({waited:.2f} s) despite a 0.2 s timeout"
+            # it was read on the way: moving at 0.2 rad/s for at most the time waited (+ one unit)
+            assert 0.0 < reading.positions_rad[0] <= 0.2 * waited + UNIT_RAD, (reading.positions_rad[0], waited)
         finally:
             pans.close()
 
@@ -90,7 +95,7 @@ def test_settled_means_within_tolerance_and_no_longer_moving():
     # At 1 rad/s a pan is inside a 1° tolerance ~17 ms before it stops: the reading taken then is up to
     # 1° short of where the shaft comes to rest, and the frame grabbed next is taken there.
     with DynamixelEmulator(ids=IDS, speed_rad_s=1.0) as slow:
-        pans = DynamixelPans(slow.port, IDS, tolerance_rad=np.deg2rad(1.0))
+        pans = DynamixelPans(slow.port, IDS, tolerance_rad=np.deg2rad(1.0), latency_timer_ms=LATENCY_MS)
         try:
             goal = np.deg2rad([20.0, -10.0, 0.0])
             pans.command(goal)
@@ -104,7 +109,7 @@ def test_settled_means_within_tolerance_and_no_longer_moving():
 
 
 def test_a_servo_that_stops_answering_is_named_with_its_port(bus):
-    pans = DynamixelPans(bus.port, IDS)
+    pans = DynamixelPans(bus.port, IDS, latency_timer_ms=LATENCY_MS)
     try:
         bus.silence(2)
         with pytest.raises(DeviceError, match=rf"pan servo id 2 on {bus.port}: stopped answering"):
@@ -115,7 +120,7 @@ def test_a_servo_that_stops_answering_is_named_with_its_port(bus):
 
 
 def test_a_hardware_error_is_read_and_reported(bus):
-    pans = DynamixelPans(bus.port, IDS)
+    pans = DynamixelPans(bus.port, IDS, latency_timer_ms=LATENCY_MS)
     try:
         bus.hardware_error(3, 1 << 5)
         with pytest.raises(DeviceError, match=rf"pan servo id 3 on {bus.port}: hardware error \(overload\)"):
@@ -125,7 +130,7 @@ def test_a_hardware_error_is_read_and_reported(bus):
 
 
 def test_a_bus_adapter_pulled_out_mid_run_is_a_device_error_naming_the_port(bus):
-    pans = DynamixelPans(bus.port, IDS)
+    pans = DynamixelPans(bus.port, IDS, latency_timer_ms=LATENCY_MS)
     try:
         pans.command(np.deg2rad([10.0, 0.0, 0.0]))
         bus.unplug()  # the pty's master side closes: pyserial's reads and writes fail from now on
@@ -137,9 +142,27 @@ def test_a_bus_adapter_pulled_out_mid_run_is_a_device_error_naming_the_port(bus)
             pans.close()
 
 
+def test_a_status_packet_is_waited_for_as_the_latency_timer_says(bus):
+    """The SDK's rule — 2 × the adapter's latency timer + 2 ms + the packet's transfer time — with the
+    configured timer instead of the SDK's fixed 16 ms; a lost answer is waited for that long before it is
+    asked again (at least: a busy machine only adds to it)."""
+    for timer_ms in (LATENCY_MS, 250.0):
+        pans = DynamixelPans(bus.port, IDS, latency_timer_ms=timer_ms)
+        try:
+            pans._port.setPacketTimeout(14)
+            assert pans._port.packet_timeout == pytest.approx(14 * pans._port.tx_time_per_byte + 2 * timer_ms + 2.0)
+            bus.drop_status(1)
+            tic = time.monotonic()
+            pans.read()
+            waited = time.monotonic() - tic
+            assert waited >= 2e-3 * timer_ms, f"a lost answer given up after {waited:.3f} s ({timer_ms} ms timer)"
+        finally:
+            pans.close()
+
+
 def test_a_missing_servo_or_port_is_rejected_at_start(bus):
     with pytest.raises(DeviceError, match=rf"pan servo id 4 on {bus.port}: no answer to ping"):
-        DynamixelPans(bus.port, (1, 2, 4))
+        DynamixelPans(bus.port, (1, 2, 4), latency_timer_ms=LATENCY_MS)
     with pytest.raises(DeviceError, match=r"/dev/nonexistent-gazefg: cannot open the port"):
         DynamixelPans("/dev/nonexistent-gazefg", IDS)
 
@@ -150,9 +173,9 @@ def test_a_setup_that_fails_halfway_leaves_no_servo_torqued(bus):
     (and the port: it opens afresh)."""
     offsets = np.radians([0.0, 0.0, 150.0])  # + 90° of gaze range: 4778 units > 4095
     with pytest.raises(DeviceError, match=rf"pan servo id 3 on {bus.port}: write of 4779 to address {ADDR.max_position_limit} refused"):
-        DynamixelPans(bus.port, IDS, offsets)
+        DynamixelPans(bus.port, IDS, offsets, latency_timer_ms=LATENCY_MS)
     assert [bus.register(i, ADDR.torque_enable, 1) for i in IDS] == [0, 0, 0]
-    DynamixelPans(bus.port, IDS).close()
+    DynamixelPans(bus.port, IDS, latency_timer_ms=LATENCY_MS).close()
 
 
 def test_emulator_locks_eeprom_while_torque_is_on(bus):

@@ -29,7 +29,13 @@ import numpy as np
 
 from ..dynamixel import ADDR, CENTER_UNITS, UNITS_PER_TURN
 
-__all__ = ["DynamixelEmulator"]
+__all__ = ["LATENCY_TIMER_MS", "DynamixelEmulator"]
+
+#: The ``[servos] latency_timer_ms`` to talk to the emulator with, ms. It answers from a thread of the
+#: calling process, which a busy machine can hold up for tens of ms — past the 34 ms the SDK's 16 ms
+#: timer waits for a status packet, so late answers would pass for lost ones (four in a row: a fault).
+#: With 100 ms an answer is waited for ~200 ms, which is also what an injected loss costs.
+LATENCY_TIMER_MS = 100.0
 
 _INST_PING, _INST_READ, _INST_WRITE, _INST_REBOOT = 0x01, 0x02, 0x03, 0x08
 _INST_SYNC_READ, _INST_SYNC_WRITE, _INST_STATUS = 0x82, 0x83, 0x55

@@ -3,7 +3,8 @@
 
 - the pan servos: a :class:`DynamixelEmulator` bus of the config's servo ids on a pseudo-terminal
   (the SDK opens it as a serial port), each servo's true zero offset the config's
-  ``pan_offset_deg`` (so the config's calibration is right);
+  ``pan_offset_deg`` (so the config's calibration is right), answers waited for at least as long as
+  :data:`~gazefg.hw.emulators.dynamixel.LATENCY_TIMER_MS` says (``[servos] latency_timer_ms``);
 - the base: a :class:`FakeRosbridge` on 127.0.0.1 (an OS-chosen port) whose simulated base starts at
   the scenario's start pose, integrates ``cmd_vel``, publishes ``odom`` on the config's topics and
   stops on its own command timeout;
@@ -30,7 +31,7 @@ from ...errors import ConfigError
 from ...rig import Camera, Rig
 from ..config import CamerasConfig, RobotConfig
 from .cameras import BulletCameras, bullet_intrinsics
-from .dynamixel import DynamixelEmulator
+from .dynamixel import LATENCY_TIMER_MS, DynamixelEmulator
 from .rosbridge import FakeRosbridge
 
 __all__ = ["EmulatedRobot", "DEFAULT_FRAME"]
@@ -101,7 +102,8 @@ class EmulatedRobot:
             self.config = dataclasses.replace(
                 config, camera_source=CamerasConfig("emulated", timeout_s=config.camera_source.timeout_s,
                                                     max_consecutive_failures=config.camera_source.max_consecutive_failures),
-                servos=dataclasses.replace(config.servos, port=self.bus.port),
+                servos=dataclasses.replace(config.servos, port=self.bus.port,
+                                           latency_timer_ms=max(config.servos.latency_timer_ms, LATENCY_TIMER_MS)),
                 base=dataclasses.replace(config.base, host="127.0.0.1", port=self.base.port))
             self._stack = stack.pop_all()
         return self
