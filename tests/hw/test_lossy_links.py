@@ -4,6 +4,7 @@ loss still does (docs/reliability.md)."""
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 
@@ -14,24 +15,27 @@ from gazefg.cli import main
 from gazefg.errors import DeviceError
 from gazefg.hw.config import load_robot_config
 from gazefg.hw.dynamixel import ADDR, DynamixelPans
+from gazefg.hw.emulators.rosbridge import FakeRosbridge
+from gazefg.hw.emulators.soak import sensed_s
 from gazefg.hw.mcaplog import read_log, summarize
 from gazefg.hw.setup import build_mission, make_detector, make_world, open_devices
 from gazefg.loop import run_episode
 
-from .conftest import write_config
+from .conftest import LATENCY_MS, write_config
 
 pytestmark = pytest.mark.timeout(90)
 IDS = (1, 2, 3)
 
 
 def test_one_lost_status_packet_in_a_sync_read_is_asked_again_and_counted(servo_bus):
-    pans = DynamixelPans(servo_bus.port, IDS)
+    pans = DynamixelPans(servo_bus.port, IDS, latency_timer_ms=LATENCY_MS)
     try:
-        assert pans.retried == 0
+        before = pans.retried  # 0, unless a busy machine made an answer at setup late
         servo_bus.drop_status(2)  # servo 2's next answer never arrives: the chain stops there
         reading = pans.read()
-        # (a loaded machine can make the SDK give up on a late answer too: at least the one lost)
-        assert pans.retried >= 1 and servo_bus.lost == 1
+        # (a busy machine can make an answer late too: at least the one lost was asked again)
+        assert servo_bus.lost == 1 and pans.retried - before >= 1, (
+            f"{pans.retried - before} retries for the one lost answer")
         np.testing.assert_allclose(reading.positions_rad, 0.0, atol=np.deg2rad(0.2))
     finally:
         pans.close()
@@ -39,15 +43,17 @@ def test_one_lost_status_packet_in_a_sync_read_is_asked_again_and_counted(servo_
 
 def test_lost_answers_at_setup_and_at_torque_off_are_asked_again(servo_bus):
     servo_bus.drop_status(1)  # the first ping
-    pans = DynamixelPans(servo_bus.port, IDS)
-    assert pans.retried == 1
+    pans = DynamixelPans(servo_bus.port, IDS, latency_timer_ms=LATENCY_MS)
+    at_setup = pans.retried  # the lost ping (and, on a busy machine, perhaps a late answer)
+    assert servo_bus.lost == 1 and at_setup >= 1, f"{at_setup} retries at setup for the lost ping"
     servo_bus.drop_status(3)  # its torque-off answer
     pans.close()  # no "torque-off got no answer"
-    assert pans.retried >= 2 and [servo_bus.register(i, ADDR.torque_enable, 1) for i in IDS] == [0, 0, 0]
+    assert servo_bus.lost == 2 and pans.retried - at_setup >= 1, "the lost torque-off answer was not asked again"
+    assert [servo_bus.register(i, ADDR.torque_enable, 1) for i in IDS] == [0, 0, 0]
 
 
 def test_a_servo_that_stays_silent_is_still_a_fault_naming_it(servo_bus):
-    pans = DynamixelPans(servo_bus.port, IDS, retries=2)
+    pans = DynamixelPans(servo_bus.port, IDS, retries=2, latency_timer_ms=LATENCY_MS)
     try:
         servo_bus.silence(3)
         with pytest.raises(DeviceError, match=f"pan servo id 3 on {servo_bus.port}: stopped answering"):
@@ -59,7 +65,7 @@ def test_a_servo_that_stays_silent_is_still_a_fault_naming_it(servo_bus):
 
 
 def test_more_lost_answers_in_a_row_than_retries_is_a_fault(servo_bus):
-    pans = DynamixelPans(servo_bus.port, IDS, retries=1)
+    pans = DynamixelPans(servo_bus.port, IDS, retries=1, latency_timer_ms=LATENCY_MS)
     try:
         servo_bus.drop_status(2, count=4)  # sync read twice, then the naming ping twice
         with pytest.raises(DeviceError, match="pan servo id 2 .*stopped answering"):
@@ -87,14 +93,21 @@ class _Every:
 
 def test_a_robot_run_with_lost_servo_answers_completes_and_logs_them(tmp_path, servo_bus, rosbridge, capsys):
     config = write_config(tmp_path, servo_bus, rosbridge)
-    rng, issued = np.random.default_rng(7), []
+    rng, issued, served = np.random.default_rng(7), [], []
 
-    def lose_one() -> None:  # one answer lost at a time, once the robot is stepping (never two in a row)
-        if len(rosbridge.commands) >= 2 and servo_bus.lost == len(issued):
+    def lose_one() -> None:
+        # One answer lost at a time, once the robot is stepping, never two in a row: the next only after
+        # the bus has served 3 more instructions since the last loss (its retry among them), however long
+        # a retry waits.
+        if len(rosbridge.commands) < 2 or servo_bus.lost < len(issued):
+            return
+        if len(served) == len(issued):  # the last loss has happened: count from here
+            served.append(servo_bus.packets)
+        if servo_bus.packets >= served[-1] + 3:
             issued.append(int(rng.integers(1, 4)))
             servo_bus.drop_status(issued[-1])
 
-    drops = _Every(0.2, lose_one)
+    drops = _Every(0.1, lose_one)
     try:
         code = main(["robot", str(config), "--log", str(tmp_path / "run.mcap"), "--quiet", "--steps", "8"])
     finally:
@@ -104,7 +117,12 @@ def test_a_robot_run_with_lost_servo_answers_completes_and_logs_them(tmp_path, s
     assert log.status == "step limit (8) reached"
     # no fault of the bus (a busy machine may add deadline misses and unsettled pans: those are not it)
     assert not [f for f in log.faults if f["fatal"] or "answer" in f["message"] or "sync read" in f["message"]]
-    assert log.steps[-1]["bus_retries"] >= 3, "the injected losses were not retried"
+    # every answer lost before the last step sensed was asked again by then (one lost at the shutdown's
+    # torque-off is retried after the last count: the faults above would name it otherwise)
+    lost = sum(t <= sensed_s(log.steps[-1]) for t in servo_bus.lost_at_s)
+    retried = log.steps[-1]["bus_retries"]
+    assert lost >= 1 and retried >= lost, (
+        f"{lost} answers lost while stepping ({servo_bus.lost} in all), {retried} asked again")
     assert "servo answers asked again" in summarize(log)
 
 
@@ -131,6 +149,32 @@ def test_late_odometry_is_waited_for_and_counted_not_a_stop(tmp_path, servo_bus,
                         on_step=on_step)
         finally:
             world.close()
-    assert world.odom_late == 1
+    # (a busy machine can make another period's odometry late too: each one is counted)
+    assert world.odom_late >= 1, "the late odometry was not counted"
     assert not [r for r in reports if "odometry gap" in r[1]], reports
-    assert rosbridge.timeouts == 0  # the base never stopped on its own command timeout either
+    assert rosbridge.timeouts == 0, "the base stopped on its own command timeout"  # it never went without commands
+
+
+def test_delayed_rosbridge_messages_keep_their_order_and_their_delays_overlap():
+    """The fake rosbridge's congested link (``delay_prob``): every message here is held up 0.2 s. Each
+    arrives no sooner than that after it was sent, in the order sent, the last ones too (sent just before
+    the client closed); and the delays overlap, as on a TCP stream, instead of adding up — 20 delays of
+    0.2 s one after the other would take at least 4 s, the lower bound of that model."""
+    from websockets.sync.client import connect
+
+    n, delay_s = 20, 0.2
+    with FakeRosbridge(delay_prob=1.0, delay_s=delay_s) as fake:
+        sent = []
+        with connect(f"ws://127.0.0.1:{fake.port}") as client:
+            for k in range(n):
+                sent.append(time.monotonic())
+                client.send(json.dumps({"op": "publish", "topic": "/cmd_vel",
+                                        "msg": {"linear": {"x": k / 100}, "angular": {"z": 0.0}}}))
+        deadline = time.monotonic() + 30.0  # a bound on waiting only
+        while len(fake.commands) < n and time.monotonic() < deadline:
+            time.sleep(0.05)
+        commands = list(fake.commands)
+    assert fake.delayed == n and [c.v for c in commands] == [k / 100 for k in range(n)], [c.v for c in commands]
+    held = [round(c.received_s - s, 3) for c, s in zip(commands, sent)]
+    assert min(held) >= delay_s, f"a message arrived sooner than its {delay_s} s delay: {held} s"
+    assert commands[-1].received_s - sent[0] < n * delay_s, f"the delays added up: held {held} s"

@@ -109,6 +109,8 @@ class DynamixelEmulator:
     Attributes:
         port: the device path to give the SDK's ``PortHandler``.
         packets: instruction packets received; lost: status packets dropped (injected).
+        lost_at_s: the host time (s since the epoch, the clock of a :class:`Frame`'s ``stamp_s``) of each
+            one dropped, in order — which of them came before a given step of a run.
     """
 
     def __init__(self, ids: tuple[int, ...] = (1, 2, 3), speed_rad_s: float = 3.0, initial_rad: float = 0.0,
@@ -137,6 +139,7 @@ class DynamixelEmulator:
         self._rng = np.random.default_rng(seed)
         self._drop: dict[int, int] = {}  # servo id → status packets still to lose
         self.lost = 0
+        self.lost_at_s: list[float] = []
 
     # --- lifecycle -----------------------------------------------------------------------------
     def start(self) -> DynamixelEmulator:
@@ -287,6 +290,7 @@ class DynamixelEmulator:
         elif not (self.status_loss and self._rng.random() < self.status_loss):
             return False
         self.lost += 1
+        self.lost_at_s.append(time.time())
         return True
 
     def _answer(self, servo: _Servo, dxl_id: int, inst: int, params: bytes) -> list[bytes]:

@@ -9,7 +9,9 @@ per-tick error. Like a safe base driver (ros2_control's ``diff_drive_controller`
 Faults: :meth:`drop_clients` cuts every connection, ``available = False`` refuses new ones (the
 bridge is down), ``odom_paused = True`` stops odometry while the link stays up, and ``delay_prob``
 delays a random fraction of the messages in either direction by ``delay_s`` (a congested Wi-Fi
-link: as on a TCP stream, a delayed message holds back those behind it).
+link: as on a TCP stream, a delayed message holds back those behind it — each message arrives at
+its own due time or right after the one before it, whichever is later, so delays overlap instead of
+adding up: a link that delays messages by ``delay_s`` is never silent for much longer than that).
 """
 
 from __future__ import annotations
@@ -158,39 +160,60 @@ class FakeRosbridge:
             await self._stop.wait()
             ticker.cancel()
 
-    def _delay(self) -> float:
-        """The hold-up of the next message, s (0 unless a delay is injected)."""
+    def _due(self) -> float:
+        """When a message sent or received now is due (monotonic, s): now, or ``delay_s`` later when a
+        delay is injected."""
         if self.delay_prob and self._delay_rng.random() < self.delay_prob:
             self.delayed += 1
-            return self.delay_s
-        return 0.0
+            return time.monotonic() + self.delay_s
+        return time.monotonic()
+
+    @staticmethod
+    async def _until(due: float) -> None:
+        await asyncio.sleep(max(0.0, due - time.monotonic()))
 
     async def _client(self, connection) -> None:
         self._connections.add(connection)
         outbox: asyncio.Queue = asyncio.Queue()
         self._outboxes[connection] = outbox
+        inbox: asyncio.Queue = asyncio.Queue()
         sender = asyncio.ensure_future(self._sender(connection, outbox))
+        receiver = asyncio.ensure_future(self._receiver(connection, inbox))
         try:
             async for raw in connection:
-                hold = self._delay()
-                if hold:
-                    await asyncio.sleep(hold)  # received late: what follows waits behind it
-                self._on_message(connection, json.loads(raw))
+                inbox.put_nowait((self._due(), raw))
         except Exception:  # a dropped connection ends the handler like a closed one
             pass
         finally:
+            # What came before the connection ended is still acted on, in order (a client's last zero
+            # command, sent just before it closes); nothing more can be sent to it.
             sender.cancel()
-            self._connections.discard(connection)
-            self._subscribers.pop(connection, None)
-            self._outboxes.pop(connection, None)
+            inbox.put_nowait(None)
+            try:
+                await receiver
+            finally:
+                self._connections.discard(connection)
+                self._subscribers.pop(connection, None)
+                self._outboxes.pop(connection, None)
+
+    async def _receiver(self, connection, inbox: asyncio.Queue) -> None:
+        """Act on ``connection``'s messages in order, each at its due time (a late one holds back
+        those behind it), until ``None`` (the connection ended); a message that is not rosbridge JSON
+        ends the connection."""
+        while (item := await inbox.get()) is not None:
+            due, raw = item
+            await self._until(due)
+            try:
+                self._on_message(connection, json.loads(raw))
+            except Exception:
+                await connection.close()
+                return
 
     async def _sender(self, connection, outbox: asyncio.Queue) -> None:
-        """Send ``connection``'s messages in order, each held up as :meth:`_delay` says."""
+        """Send ``connection``'s messages in order, each at its due time."""
         while True:
-            frame = await outbox.get()
-            hold = self._delay()
-            if hold:
-                await asyncio.sleep(hold)
+            due, frame = await outbox.get()
+            await self._until(due)
             await self._send(connection, frame)
 
     def _on_message(self, connection, message: dict) -> None:
@@ -245,7 +268,7 @@ class FakeRosbridge:
             frame = json.dumps({"op": "publish", "id": sub_id, "topic": self.odom_topic, "msg": msg})
             outbox = self._outboxes.get(connection)
             if outbox is not None:
-                outbox.put_nowait(frame)
+                outbox.put_nowait((self._due(), frame))
 
     @staticmethod
     async def _send(connection, frame: str) -> None:

@@ -16,10 +16,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .dynamixel import DynamixelEmulator
+from .dynamixel import LATENCY_TIMER_MS, DynamixelEmulator
 from .rosbridge import FakeRosbridge
 
-__all__ = ["soak"]
+__all__ = ["sensed_s", "soak"]
 
 _COURSE = """\
 name = "soak"
@@ -32,14 +32,34 @@ marker_id = 1
 """
 
 
+#: The robot's cmd_vel repeat in the soak, s: with one message delayed by the default 0.3 s, commands
+#: reach the base at most 0.4 s apart, inside the emulated base's 0.5 s command timeout.
+_REPEAT_S = 0.1
+
+
+def sensed_s(step: dict) -> float:
+    """When a logged step of a run on the emulators had sensed, s since the epoch: the latest arrival of
+    its frames (``frame_<camera>_stamp_s``; −inf if it got none). A servo answer lost before then
+    (:attr:`DynamixelEmulator.lost_at_s`) was asked for again before the step counted ``bus_retries``:
+    the step's settling reads come before its grab, and the bus and the cameras are used in turn."""
+    stamps = [v for k, v in step.items() if k.startswith("frame_") and k.endswith("_stamp_s") and v == v]
+    return max(stamps, default=-np.inf)
+
+
 def soak(steps: int = 1000, dt: float = 0.2, servo_loss: float = 0.01, delay_prob: float = 0.01,
          delay_s: float = 0.3, seed: int = 0, folder: str | Path | None = None) -> dict:
     """Run ``steps`` steps of period ``dt`` (s) against emulators that lose each servo status packet with
     probability ``servo_loss`` and delay each rosbridge message by ``delay_s`` (s) with probability
     ``delay_prob``; what happened, as a dict: ``status``, ``code``, ``steps``, the injected
-    ``servo_lost`` / ``messages_delayed``, the counted ``bus_retries`` / ``odom_late`` /
-    ``cmd_dropped``, ``deadline_misses``, ``faults`` (the log's fault messages) and ``base_timeouts``
-    (times the emulated base stopped on its own command timeout)."""
+    ``servo_lost`` / ``messages_delayed`` (and ``servo_lost_stepping``: the servo answers lost before
+    the last step sensed, which its ``bus_retries`` must cover — the shutdown's come after it), the
+    counted ``bus_retries`` / ``odom_late`` / ``cmd_dropped``, ``deadline_misses``, ``faults`` (the log's
+    fault messages), ``base_timeouts`` (times the emulated base stopped on its own command timeout),
+    ``longest_command_gap_s`` (the longest time between two commands reaching the base, s) and
+    ``latency_max_ms`` (the slowest step's latency).
+
+    The robot repeats its command every 0.1 s: with one command delayed by 0.3 s the commands still
+    reach the base at most 0.4 s apart, within its 0.5 s command timeout."""
     from ..config import load_robot_config
     from ..mcaplog import read_log
     from ..run import run_robot
@@ -73,11 +93,13 @@ def soak(steps: int = 1000, dt: float = 0.2, servo_loss: float = 0.01, delay_pro
                 [servos]
                 port = "{bus.port}"
                 settle_timeout_s = 0.2
+                latency_timer_ms = {LATENCY_TIMER_MS}
                 [base]
                 host = "127.0.0.1"
                 port = {fake.port}
                 odom_timeout_s = 0.3
                 reconnect_timeout_s = 2.0
+                command_repeat_s = {_REPEAT_S}
                 """) + cameras)
             log_path = work / "soak.mcap"
             try:
@@ -86,8 +108,13 @@ def soak(steps: int = 1000, dt: float = 0.2, servo_loss: float = 0.01, delay_pro
                 status, code = f"fault: {exc}", 2
             log = read_log(log_path)
             last = log.steps[-1] if log.steps else {}
+            arrivals = [c.received_s for c in fake.commands]
+            stepping = sum(t <= sensed_s(last) for t in bus.lost_at_s) if last else 0
             return {"status": status, "code": code, "steps": len(log.steps), "servo_lost": bus.lost,
+                    "servo_lost_stepping": stepping,
                     "messages_delayed": fake.delayed, "bus_retries": last.get("bus_retries", 0),
                     "odom_late": last.get("odom_late", 0), "cmd_dropped": last.get("cmd_dropped", 0),
                     "deadline_misses": sum(bool(s.get("deadline_miss")) for s in log.steps),
-                    "faults": [f"{f['device']}: {f['message']}" for f in log.faults], "base_timeouts": fake.timeouts}
+                    "faults": [f"{f['device']}: {f['message']}" for f in log.faults], "base_timeouts": fake.timeouts,
+                    "longest_command_gap_s": float(max(np.diff(arrivals), default=0.0)),
+                    "latency_max_ms": max((s.get("latency_ms", 0.0) for s in log.steps), default=0.0)}
