@@ -1,6 +1,7 @@
 """RobotWorld: the :class:`~gazefg.world.World` protocol on the robot's cameras, pans and base.
 
-One step (period ``dt``, started at the previous period's end):
+One step (period ``dt``, started when the previous period ended — on time, or late if its step overran
+it or its odometry was waited for):
 
 1. ``observe(gaze)`` — command the pans if the gaze changed (``apply`` already sent the next goals,
    so they mostly swing during the rest of the previous period), wait until they are settled and at
@@ -21,10 +22,12 @@ down) stops the base — or reports that the zero command could not be delivered
 down (then only the base's own command timeout stops it) — waits for reconnection up to
 ``reconnect_timeout_s``, and then returns the motion over the whole gap, never zero motion in its
 place. Odometry that is merely late (a delayed message) is waited for up to ``odom_timeout_s`` more
-before it counts as a gap, and counted (``odom_late``): a transient delay costs that step some of its
-budget, not a stop. A gaze beyond the servo range is clamped and reported (once per camera and gaze). Every fatal
-fault is a :class:`~gazefg.errors.DeviceError` naming the device; ``close`` stops the base first and
-closes every device, whatever happened.
+before it counts as a gap, and counted (``odom_late``): a transient delay makes that period end late,
+not a stop. A period that ends late does not make the next one late too: one slow step (a busy
+machine) is one missed deadline, not a run of them while the loop catches up. A gaze beyond the servo
+range is clamped and reported (once per camera and gaze). Every fatal fault is a
+:class:`~gazefg.errors.DeviceError` naming the device; ``close`` stops the base first and closes every
+device, whatever happened.
 """
 
 from __future__ import annotations
@@ -200,7 +203,8 @@ class RobotWorld:
             period_end = time.monotonic()  # the gap took time: the next period starts now
         odometry = control_between(self._odom_ref.pose, sample.pose, self.dt)
         self._odom_ref = sample
-        self._step_start = period_end
+        # the next period starts when this one really ended: a late one is not carried into the next step
+        self._step_start = max(period_end, time.monotonic())
         self.t += 1
         return odometry
 

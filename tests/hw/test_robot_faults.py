@@ -55,21 +55,25 @@ def _base_stopped(fake) -> bool:
 
 
 def test_a_clean_run_drives_steps_and_logs_them(tmp_path, servo_bus, rosbridge, capsys):
-    config = write_config(tmp_path, servo_bus, rosbridge)
+    # dt = deadline = 0.5 s: a step takes ~30 ms, a busy machine's some hundred
+    config = write_config(tmp_path, servo_bus, rosbridge, dt=0.5)
     code, log = _run(config, tmp_path, "--steps", "4")
     assert code == 0
     assert log.finalized and log.status == "step limit (4) reached"
     assert [s["t"] for s in log.steps] == [0, 1, 2, 3]
     # latency is recorded, and a miss is exactly a latency over the deadline (how often that happens
     # depends on the machine's load: the deadline tests below make their misses on purpose)
-    assert all(s["deadline_miss"] == (s["latency_ms"] > 250) for s in log.steps)
+    assert all(s["deadline_miss"] == (s["latency_ms"] > 500) for s in log.steps)
+    latency = [round(s["latency_ms"]) for s in log.steps]
     misses = sum(s["deadline_miss"] for s in log.steps)
-    assert misses < 4, f"{misses} of 4 steps missed the 250 ms deadline: the base was never driven"
+    assert misses < 4, f"all 4 steps missed the 500 ms deadline ({latency} ms): the base was never driven"
     assert log.counts["/camera/left/image"] == 4
-    # the base moved forward about speed · elapsed and was stopped at the end
-    assert rosbridge.true_pose()[0] > 0.1 and _base_stopped(rosbridge)
-    # the odometry the belief was predicted with integrates to the base's own odometry
-    assert np.hypot(*(np.array(log.steps[-1]["odom_pose"][:2]) - rosbridge.odom_pose()[:2])) < 0.15
+    # the base moved forward (a step on time drives it ≥ 0.5 s at 0.2 m/s) and was stopped at the end
+    assert rosbridge.true_pose()[0] > 0.05 and _base_stopped(rosbridge), (rosbridge.true_pose(), latency)
+    # the odometry the belief was predicted with is the base's own odometry, step by step (to the motion
+    # model's arc error)
+    drift = [float(np.hypot(s["odom_pose"][0] - s["odom_x_m"], s["odom_pose"][1] - s["odom_y_m"])) for s in log.steps]
+    assert max(drift) < 0.01, f"dead reckoning off the base's odometry by {np.round(drift, 3).tolist()} m"
     assert "4 steps" in capsys.readouterr().out
 
 
@@ -109,16 +113,19 @@ def test_camera_timeouts_are_flagged_then_stop_the_robot(tmp_path, servo_bus, ro
 
 def test_rosbridge_loss_stops_commands_reconnects_and_integrates_the_gap(tmp_path, servo_bus, rosbridge):
     config = write_config(tmp_path, servo_bus, rosbridge)
+    outage = {}  # monotonic times the bridge went down and came back, s
 
-    def outage():
+    def cut():
+        outage["down"] = time.monotonic()
         rosbridge.available = False
         rosbridge.drop_clients()
         # Nothing reaches the base meanwhile, a zero command neither: it drives on until its own command
         # timeout (0.5 s) stops it — ~0.1 m that the odometry must account for.
         time.sleep(1.0)
+        outage["up"] = time.monotonic()
         rosbridge.available = True
 
-    timer = _OnceRunning(rosbridge, outage)
+    timer = _OnceRunning(rosbridge, cut)
     try:
         code, log = _run(config, tmp_path, "--steps", "8")
     finally:
@@ -126,16 +133,22 @@ def test_rosbridge_loss_stops_commands_reconnects_and_integrates_the_gap(tmp_pat
     assert code == 0, log.status
     gap = next(f["message"] for f in log.faults if "odometry gap" in f["message"])
     assert f"{UNDELIVERED}: only its own cmd_vel timeout stops it" in gap  # not a claim that it stopped
-    assert rosbridge.timeouts >= 1  # the base's own timeout is what stopped it
-    # No command reached the base while the link was down (a long pause), and none was delivered stale
-    # afterwards: each TwistStamped arrived within moments of its stamp — a command queued during the
-    # outage and delivered on reconnection would be most of a second old.
+    before = [c for c in rosbridge.commands if c.received_s < outage["down"]]
+    if before[-1].v != 0.0:  # it was driving when the link went (not stopped for a late step just then)
+        assert rosbridge.timeouts >= 1, "the base drove on through the outage: its own timeout did not stop it"
+    # No command reached the base while the link was down, and none was delivered stale afterwards: a
+    # TwistStamped stamped while the bridge was down (queued by roslibpy) would arrive after it came back.
     arrivals = np.array([c.received_s for c in rosbridge.commands])
-    assert np.diff(arrivals).max() > 0.9
-    assert all(c.stamped for c in rosbridge.commands) and max(c.age_s for c in rosbridge.commands) < 0.3
-    # the motion during the outage is in the odometry the belief was predicted with, not dropped (the
-    # tolerance covers the last step's own motion, logged at its start, and a loaded machine's lag)
-    assert np.hypot(*(np.array(log.steps[-1]["odom_pose"][:2]) - rosbridge.odom_pose()[:2])) < 0.15
+    assert np.diff(arrivals).max() >= outage["up"] - outage["down"], "a command reached the base during the outage"
+    stale = [(round(c.received_s - outage["up"], 3), round(c.age_s, 3)) for c in rosbridge.commands
+             if c.received_s > outage["up"] and c.received_s - c.age_s < outage["up"]]
+    assert all(c.stamped for c in rosbridge.commands) and not stale, (
+        f"commands stamped during the outage were delivered after it (s after, age s): {stale}")
+    # The motion during the outage is in the odometry the belief was predicted with, not dropped: every
+    # step's dead-reckoned pose is the base's own odometry at that step (to the motion model's arc error),
+    # while the outage alone moved the base ~0.1 m.
+    drift = [float(np.hypot(s["odom_pose"][0] - s["odom_x_m"], s["odom_pose"][1] - s["odom_y_m"])) for s in log.steps]
+    assert max(drift) < 0.01, f"dead reckoning off the base's odometry by {np.round(drift, 3).tolist()} m"
 
 
 def test_rosbridge_gone_for_good_is_a_fault_naming_host_and_port(tmp_path, servo_bus, rosbridge, capsys):
@@ -297,6 +310,44 @@ def test_a_missed_deadline_stops_the_base_and_never_drives_it(tmp_path, servo_bu
         world.close()
     loop = [message for device, message in reports if device == "loop"]
     assert len(loop) == 2 and all("over the 250 ms deadline; base stopped for this step" in m for m in loop)
+
+
+def test_a_step_that_overruns_its_period_does_not_make_the_next_ones_late(tmp_path, servo_bus, rosbridge):
+    """One step's perception takes 2 s (dt = deadline = 0.25 s): that step misses its deadline, and the
+    next period starts when it ended — the next steps' latencies are their own, not the 1.75 s the loop
+    would otherwise run behind (and catch up on over 7 more missed steps, the base stopped throughout)."""
+    from contextlib import ExitStack
+
+    from gazefg.hw.config import load_robot_config
+    from gazefg.hw.robot import Detected
+    from gazefg.hw.setup import build_mission, make_world, open_devices
+    from gazefg.types import Control
+
+    config = load_robot_config(write_config(tmp_path, servo_bus, rosbridge))  # dt = deadline = 0.25 s
+    mission = build_mission(config)
+    slow = [2.0]
+
+    def detector(frames, pans_rad):  # the first step's perception is slow, the rest are not
+        if slow:
+            time.sleep(slow.pop())
+        return Detected([])
+
+    with ExitStack() as opening:
+        devices = open_devices(config, opening)
+        world = make_world(config, devices, mission.rig, detector)
+        opening.pop_all()
+    gaze, latency_ms = mission.rig.gaze("a"), []
+    try:
+        world.reset(0)
+        for _ in range(3):
+            world.observe(gaze)
+            latency_ms.append(round(world.step_info()["latency_ms"]))
+            world.apply(Control(0.0, 0.0), gaze)
+    finally:
+        world.close()
+    assert latency_ms[0] > 2000, latency_ms
+    # (a step takes ~30 ms; a busy machine's some hundred; the overrun carried on would be > 1750 ms)
+    assert max(latency_ms[1:]) < 1000, f"step latencies {latency_ms} ms: the 2 s step made the next ones late"
 
 
 class _CrashingCameras:
