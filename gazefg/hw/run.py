@@ -65,7 +65,9 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
         steps: step limit, >= 1 (default: the config's); the run ends earlier once the last landmark is
             reached.
         cameras: open cameras for the ``emulated`` camera backend (required by it, refused otherwise);
-            the run owns and closes them.
+            the run owns and closes them. Cameras that keep the true pose of each grab (``poses``, as
+            :class:`~gazefg.hw.emulators.cameras.BulletCameras` do) have it logged with each step as
+            ``true_pose`` (x, y, θ; m, rad): the pose the step's frames show, a dry run's truth.
         quiet: no per-step line on stderr (faults are always printed).
     Returns:
         the end status (also the log's last record) and the exit code: 0, 130 when interrupted (Ctrl-C),
@@ -99,8 +101,13 @@ def run_robot(config: RobotConfig, log_path: str | Path, steps: int | None = Non
             world = make_world(config, devices, mission.rig, detector, report=report, on_frames=log.frames)
             stack.pop_all()  # the world owns the devices now
 
+            true_poses = getattr(cameras, "poses", None)  # emulated cameras: the pose rendered at each grab
+
             def on_step(record: StepRecord) -> None:
-                log.step(record, {"detections": world.detected.markers, "perception": world.detected.counts})
+                extra = {"detections": world.detected.markers, "perception": world.detected.counts}
+                if true_poses:
+                    extra["true_pose"] = [float(v) for v in true_poses[-1]]
+                log.step(record, extra)
                 if not quiet:
                     _progress(record)
                 if record.done:

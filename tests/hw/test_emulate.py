@@ -115,20 +115,20 @@ def _emulated_example(servo_port: str, base_port: int, intrinsics: dict, mounts,
 
 @pytest.mark.slow
 def test_emulate_runs_the_example_mission_on_the_emulators_and_logs_it(tmp_path):
-    """`gazefg robot --example` then `--emulate`, as the docs say, with small frames and a short period
-    so the test is quick: the process runs the drivers against the emulators (their own process),
-    drives, sees landmark 1 where it is, and leaves a finished MCAP log."""
+    """`gazefg robot --example` then `--emulate`, as the docs say, with small frames so the test is quick
+    (the example's 1 s period, time enough for a step on a busy machine, at 0.15 m/s): the process runs
+    the drivers against the emulators (threads of that process), drives, sees landmark 1 where it is, and
+    leaves a finished MCAP log."""
     main(["robot", "--example", str(tmp_path)])
     text = (tmp_path / "robot.toml").read_text()
     small = bullet_intrinsics(320, 240, np.deg2rad(50.0))
     text = re.sub(r"intrinsics = \{[^}]*\}", "intrinsics = { " + ", ".join(f"{k} = {v}" for k, v in small.items())
                   + " }", text)
-    text = text.replace("dt = 1.0 ", "dt = 0.5 ").replace("detect_width_px = 1024", "").replace(
-        "speed = 0.1 ", "speed = 0.3 ")
+    text = text.replace("detect_width_px = 1024", "").replace("speed = 0.1 ", "speed = 0.15 ")
     text = text.replace("range_m = 4.0", "range_m = 2.5")
     (tmp_path / "robot.toml").write_text(text)
     config = load_robot_config(tmp_path / "robot.toml")
-    assert config.dt == 0.5 and config.cameras[0].intrinsics.width == 320
+    assert config.dt == 1.0 and config.navigator.speed == 0.15 and config.cameras[0].intrinsics.width == 320
     steps = 14
     log_path = tmp_path / "dry-run.mcap"
     done = subprocess.run([sys.executable, "-m", "gazefg.cli", "robot", str(tmp_path / "robot.toml"), "--emulate",
@@ -143,21 +143,26 @@ def test_emulate_runs_the_example_mission_on_the_emulators_and_logs_it(tmp_path)
     # It drove: the emulated base's odometry (exact: no odometry noise, starting at the course's start)
     # moved it forward toward landmark 1.
     xs = [s["odom_x_m"] for s in log.steps]
-    assert xs[-1] > 1.0 and all(b >= a - 1e-6 for a, b in zip(xs, xs[1:]))
-    # and saw landmark 1 where the course puts it: the logged bearings against the geometry of the
-    # odometry pose, each camera from its mount
+    misses = sum(s["deadline_miss"] for s in log.steps)  # a step over its deadline stops the base for that step
+    assert xs[-1] > 1.0 and all(b >= a - 1e-6 for a, b in zip(xs, xs[1:])), (
+        f"odometry x {np.round(xs, 2).tolist()} m; {misses} of {steps} steps missed the deadline")
+    # and saw landmark 1 where the course puts it: the logged bearings against the geometry of the pose
+    # the frames were rendered at (logged as the step's true_pose: the base drives on while a step
+    # senses, and a busy machine makes that later in the step), each camera from its mount
     landmark = config.scenario.landmarks[0]
     mounts = {c.name: c.mount_m for c in config.cameras}
     errors, seen = [], 0
     for s in log.steps:
-        truth = to_robot_frame(landmark[None], np.array([s["odom_x_m"], s["odom_y_m"], s["odom_theta_rad"]]))[0]
+        truth = to_robot_frame(landmark[None], np.array(s["true_pose"]))[0]
         seen += any(d["marker_id"] == 1 for d in s["detections"])
         for d in s["detections"]:
             if d["marker_id"] == 1:
                 mount = mounts[d["camera"]]
-                errors.append(d["bearing_deg"] - np.degrees(np.arctan2(truth[1] - mount[1], truth[0] - mount[0])))
-    assert seen >= 4, seen  # decoded again and again (a 0.30 m code at 320 px, from 2 m)
-    assert np.max(np.abs(errors)) < 0.5, errors  # the pans at the calibrated angles, the pose where it is
+                errors.append((s["t"], d["camera"], round(d["bearing_deg"] - np.degrees(
+                    np.arctan2(truth[1] - mount[1], truth[0] - mount[0])), 3)))
+    assert seen >= 4, f"landmark 1 decoded in {seen} of {steps} steps"  # a 0.30 m code at 320 px, from 2 m
+    # the pans at the calibrated angles, the mounts and intrinsics right (within ~0.04° seen; a pixel is 0.16°)
+    assert max(abs(e[2]) for e in errors) < 0.25, f"bearing errors (t, camera, deg): {errors}"
 
 
 def test_a_camera_of_another_frame_size_than_calibrated_is_refused_at_start_up(tmp_path, servo_bus, rosbridge,
