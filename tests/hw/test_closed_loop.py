@@ -3,12 +3,12 @@ state the emulators hold → marker detection → EKF → active gaze decision �
 base commands over the websocket → the emulated base moves and the pans turn → the next frames.
 
 A short mission on the paper's "prior off" course — to its first landmark (``mission = [1]``), 320×240
-frames, dt = 1 s of wall time at 0.075 m/s (7.5 cm a step). A step normally takes 30–100 ms; the 1 s
-deadline leaves room for a busy machine, where a step takes up to ~0.75 s (two CPU burners beside the
-suite, on two cores) — a step over it stops the base for that step, and the run goes on. The run ends when
-the landmark is reached; the step limit only bounds a run that never gets there, and the MCAP log says
-how. The truth everything is judged by is the pose each step's frames were rendered at
-(``BulletCameras.poses``): the base drives on while a step senses, later in the step on a busy machine.
+frames, dt = 1 s of wall time at 0.075 m/s (7.5 cm a step): the 1 s deadline leaves room for a busy
+machine (docs/reliability.md#the-suite-on-a-busy-machine), and a step over it stops the base for that
+step while the run goes on. The run ends when the landmark is reached; the step limit only bounds a run
+that never gets there, and the MCAP log says how. The truth everything is judged by is the pose each
+step's frames were rendered at (``BulletCameras.poses``): the base drives on while a step senses, later
+in the step on a busy machine.
 """
 
 from __future__ import annotations
@@ -135,28 +135,37 @@ def test_the_search_aware_parts_run_the_robot_closed_loop(tmp_path, servo_bus, r
         outcomes = 1
         branch = 2
         """)
+    # Reached when half the belief is within 0.3 m (and landmark 1 was seen in the last 10 steps). Once no
+    # camera can decode the code (nearer than ~0.45 m) the belief only spreads; at 0.2 m, whether half of
+    # it got that near before it had spread was a race the trajectory decided — lost, the robot circled
+    # the landmark unseen until the step bound.
+    navigator = 'target = "peak"\nreach = "mass"\nsteer = "pursuit"\nswitch_radius = 0.3'
     config = load_robot_config(closed_loop_config(tmp_path, servo_bus, rosbridge, dt=1.0, speed=0.075, extra=extra,
-                                                  navigator='target = "peak"\nreach = "mass"\nsteer = "pursuit"'))
+                                                  navigator=navigator))
     assert config.rig().detection == DetectionModel(0.8, near_m=0.5) and config.estimator.name == "particles-joint"
     cameras = BulletCameras(config.scenario, servo_bus, rosbridge, true_offsets_rad=np.radians(TRUE_OFFSETS_DEG),
                             resolution=[320, 240], distractors=2)
     log_path = tmp_path / "run.mcap"
     status, code = run_robot(config, log_path, steps=STEPS, cameras=cameras, quiet=True)
     log = read_log(log_path)
-    assert (status, code) == ("completed: last landmark reached", 0), _timing(log, 1000)
+    last_seen = max((s["t"] for s in log.steps if 0 in s["seen"]), default=None)
+    assert (status, code) == ("completed: last landmark reached", 0), (
+        f"{_timing(log, 1000)}; landmark 1 last seen at t = {last_seen}, its belief's mean at the end "
+        f"{np.round(log.steps[-1]['means'][0], 2).tolist() if log.steps else None} m (robot frame)")
     reached = len(log.steps) - 1
     landmark = config.scenario.landmarks[0]
     true_xy = np.array(cameras.poses)[:, :2]
-    # The switch comes on the belief (half of it within 0.2 m; no detection is needed in the last steps: the
+    # The switch comes on the belief (half of it within 0.3 m; no detection is needed in the last steps: the
     # detector reads the code down to ~0.45 m, the model says 0.5 m): the true robot passes within
-    # 0.45 m — the switch radius, the dead reckoning since the last detection and that mismatch.
+    # 0.55 m — the switch radius, the dead reckoning since the last detection and that mismatch.
     nearest = float(np.min(np.hypot(*(true_xy[:reached + 2] - landmark).T)))
-    assert nearest < 0.45, f"the true robot came no nearer than {nearest:.3f} m to landmark 1"
+    assert nearest < 0.55, f"the true robot came no nearer than {nearest:.3f} m to landmark 1"
     seen = [s for s in log.steps if 0 in s["seen"]]
     assert len(seen) >= 5, f"landmark 1 was seen in only {len(seen)} of {len(log.steps)} steps"
-    # While the landmark is seen from beyond 0.75 m the belief is on it: within 0.1 m of the truth once
-    # the prior's error is corrected (t >= 10). A precise bearing must not leave one particle carrying
-    # the range (the kernel update of the particle beliefs). Nearer, the detection model no longer
+    # While the landmark is seen from beyond 0.75 m the belief is on it: once the prior's 0.2 m error is
+    # corrected (within 0.05 m, by t ~ 6–11: when depends on the looks the planner chose) it stays within
+    # 0.1 m of the truth. A precise bearing must not leave one particle carrying the range (the kernel
+    # update of the particle beliefs): such a belief is never corrected. Nearer, the detection model no longer
     # matches the detector: the side cameras stop decoding the 0.30 m code below ~0.7 m (right) and
     # ~0.6 m (left), the middle one only below 0.45 m, but the model's one near limit (0.5 m) expects
     # every camera to see it — their misses then push the belief away (0.17–0.35 m measured at
@@ -170,5 +179,8 @@ def test_the_search_aware_parts_run_the_robot_closed_loop(tmp_path, servo_bus, r
                            round(float(np.hypot(*(np.array(s["means"][0]) - truth))), 3)))
     # (t = 10 … ~17 is beyond 0.75 m at 7.5 cm a step; the planner looks elsewhere in some of them)
     assert len(judged) >= 3, f"landmark 1 seen from beyond 0.75 m at t >= 10 in only {len(judged)} steps: {judged}"
-    wrong = [j for j in judged if j[2] >= 0.1]
-    assert not wrong, f"the belief of landmark 1 was 0.1 m or more off (t, range m, error m): {wrong} of {judged}"
+    corrected = next((k for k, j in enumerate(judged) if j[2] < 0.05), None)
+    assert corrected is not None, f"the belief of landmark 1 never came within 0.05 m (t, range m, error m): {judged}"
+    wrong = [j for j in judged[corrected:] if j[2] >= 0.1]
+    assert not wrong, (f"the belief of landmark 1 was 0.1 m or more off after it was corrected (t, range m, error m): "
+                       f"{wrong} of {judged}")

@@ -161,7 +161,7 @@ def test_emulate_runs_the_example_mission_on_the_emulators_and_logs_it(tmp_path)
                 errors.append((s["t"], d["camera"], round(d["bearing_deg"] - np.degrees(
                     np.arctan2(truth[1] - mount[1], truth[0] - mount[0])), 3)))
     assert seen >= 4, f"landmark 1 decoded in {seen} of {steps} steps"  # a 0.30 m code at 320 px, from 2 m
-    # the pans at the calibrated angles, the mounts and intrinsics right (within ~0.04° seen; a pixel is 0.16°)
+    # the pans at the calibrated angles, the mounts and intrinsics right (a pixel is 0.16°)
     assert max(abs(e[2]) for e in errors) < 0.25, f"bearing errors (t, camera, deg): {errors}"
 
 

@@ -55,7 +55,7 @@ def _base_stopped(fake) -> bool:
 
 
 def test_a_clean_run_drives_steps_and_logs_them(tmp_path, servo_bus, rosbridge, capsys):
-    # dt = deadline = 0.5 s: a step takes ~30 ms, a busy machine's some hundred
+    # dt = deadline = 0.5 s: room for a busy machine (docs/reliability.md#the-suite-on-a-busy-machine)
     config = write_config(tmp_path, servo_bus, rosbridge, dt=0.5)
     code, log = _run(config, tmp_path, "--steps", "4")
     assert code == 0
@@ -346,7 +346,7 @@ def test_a_step_that_overruns_its_period_does_not_make_the_next_ones_late(tmp_pa
     finally:
         world.close()
     assert latency_ms[0] > 2000, latency_ms
-    # (a step takes ~30 ms; a busy machine's some hundred; the overrun carried on would be > 1750 ms)
+    # (the overrun carried on would make the next latency over 1750 ms)
     assert max(latency_ms[1:]) < 1000, f"step latencies {latency_ms} ms: the 2 s step made the next ones late"
 
 
