@@ -140,7 +140,11 @@ class FakeRosbridge:
         asyncio.set_event_loop(self._loop)
         try:
             self._loop.run_until_complete(self._main())
-        finally:
+        finally:  # as asyncio.run ends: what is still in flight (a client's handshake) is cancelled first
+            pending = asyncio.all_tasks(self._loop)
+            for task in pending:
+                task.cancel()
+            self._loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
             self._loop.close()
 
     async def _main(self) -> None:
