@@ -102,8 +102,12 @@ def test_only_the_base_own_command_timeout_stops_it_when_the_link_is_lost(cmd_ti
     if cmd_timeout_s is None:  # an unsafe base keeps its last command: nothing on this side can stop it
         # (over the time it was watched, to a few of its 20 ms ticks: a busy machine sleeps longer than asked)
         assert still_moving == pytest.approx(0.2 * watched_s, abs=0.2 * 0.06) and fake.timeouts == 0
-    else:  # a safe base stops within its timeout of the last command that reached it
-        assert still_moving == 0.0 and moved < 0.2 * cmd_timeout_s and fake.timeouts == 1
+    else:  # a safe base stops within its timeout of the last command that reached it: at the first of its
+        # ticks (fake.tick_hz) after the timeout, so up to one tick more of driving — on a busy machine the
+        # margin of the link loss being noticed after that command can be gone (seen: 0.052 m against 0.05)
+        bound = 0.2 * (cmd_timeout_s + 1.0 / fake.tick_hz)
+        assert still_moving == 0.0 and fake.timeouts == 1, (still_moving, fake.timeouts)
+        assert moved <= bound, f"drove {moved:.3f} m after the link was lost, more than {bound:.3f} m"
 
 
 def test_no_rosbridge_is_one_clear_error():

@@ -64,6 +64,7 @@ class FakeRosbridge:
 
     Attributes:
         port: the port it listens on (127.0.0.1).
+        tick_hz: the integration rate of the base, Hz (a timeout stops it at the first tick after it).
         commands: every ``cmd_vel`` received, in order.
         timeouts: how often the base stopped on its command timeout.
         delayed: messages delayed so far (injected).
@@ -80,6 +81,7 @@ class FakeRosbridge:
         self._command_s = time.monotonic()
         self.cmd_timeout_s = cmd_timeout_s
         self.timeouts = 0
+        self.tick_hz = float(tick_hz)
         self._tick_s, self._odom_every = 1.0 / tick_hz, max(1, round(tick_hz / odom_hz))
         self._velocity_noise, self._odom_noise = np.asarray(velocity_noise), np.asarray(odom_noise)
         self._rng = np.random.default_rng(seed)
