@@ -112,6 +112,20 @@ def test_cli_reports_one_line_and_exits_non_zero(tmp_path):
     assert unknown.returncode == 2 and "did you mean 'prior-off'" in unknown.stderr
 
 
+def test_a_key_or_file_name_with_control_characters_is_still_one_line(tmp_path):
+    """A table key (or a file name) may hold any character TOML can quote — a newline, an escape — and
+    the error naming it is still one line: such characters are shown escaped (found by the long fuzz)."""
+    cfg = write(tmp_path, '[rig]\ngaze_deg = { "\\n\\u001b[2J" = 0 }\n')
+    with pytest.raises(ConfigError) as caught:
+        load_config(cfg)
+    assert str(caught.value) == f"{cfg}: rig.gaze_deg.\\n\\x1b[2J: must be list[float], got 0"
+    odd = tmp_path / "odd\nname.toml"
+    odd.write_text(cfg.read_text())
+    result = run_cli("study", str(odd), "--out", str(tmp_path / "out"))
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert result.stderr.startswith(f"gazefg: error: {tmp_path}/odd\\nname.toml: rig.gaze_deg.\\n"), result.stderr
+
+
 @pytest.mark.parametrize("text,where", [
     ("[estimators.ekf]\ncontrol_cov = 0.1\n", r"estimators\.ekf\.control_cov: estimator 'ekf' takes 'control_cov' "
                                               r"from \[motion\] control_var \(an estimator: odometry_var where set\), not from its own table"),
