@@ -1,19 +1,32 @@
-"""Shared fixtures: the paper's rig, scenarios and config."""
+"""Shared fixtures: the paper's rig, scenarios and config; the hypothesis profiles."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+from datetime import timedelta
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 from gazefg import Rig
 from gazefg.config import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "studies" / "paper.toml"
+
+# The config fuzzing's profiles (tests/test_config_fuzz.py, docs/reliability.md#config-fuzzing), chosen by
+# HYPOTHESIS_PROFILE (or pytest's --hypothesis-profile). "default", the suite's: 60 examples a test,
+# derandomised (the same examples every run), no time limit on an example (a busy machine is slow, not
+# wrong). "long": 10 000 fresh random examples a test, and an example that takes over 30 s fails as a hang.
+_QUIET = {"database": None, "suppress_health_check": [HealthCheck.too_slow, HealthCheck.function_scoped_fixture]}
+settings.register_profile("default", max_examples=60, derandomize=True, deadline=None, **_QUIET)
+settings.register_profile("long", max_examples=10_000, derandomize=False, deadline=timedelta(seconds=30),
+                          print_blob=True, **_QUIET)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:

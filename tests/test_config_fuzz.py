@@ -9,7 +9,8 @@
    the file — never another exception — and a config that loads plays its first run's first steps
    without an error or a RuntimeWarning: nothing the loader could have judged fails later.
 
-The example counts are modest so the suite stays fast; ``GAZEFG_FUZZ_EXAMPLES=10000`` runs more
+The example counts are modest so the suite stays fast (the "default" hypothesis profile of
+tests/conftest.py); ``HYPOTHESIS_PROFILE=long`` runs 10 000 random examples of each test
 (docs/reliability.md, "Config fuzzing").
 """
 
@@ -18,7 +19,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import os
 import tomllib
 import types
 import typing
@@ -28,7 +28,7 @@ from typing import Annotated, Any
 
 import pytest
 from conftest import ROOT
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from gazefg.config import _SECTIONS, config_from_dict
@@ -36,10 +36,9 @@ from gazefg.errors import ConfigError
 from gazefg.scenario import _Landmark, _Start
 from gazefg.schema import Check, _parameter_hints
 
-EXAMPLES = int(os.environ.get("GAZEFG_FUZZ_EXAMPLES", "0")) or None
-FUZZ = settings(max_examples=EXAMPLES or 60, deadline=None, database=None, derandomize=EXAMPLES is None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
-PLAY = settings(FUZZ, max_examples=EXAMPLES or 25)
+FUZZ = settings()  # the loaded profile (tests/conftest.py)
+#: the tests that play runs: 25 examples in the suite (each plays a run's first steps), all in a longer profile
+PLAY = settings(FUZZ, max_examples=25) if FUZZ.max_examples <= 60 else FUZZ
 
 STUDY = {"study": {"scenarios": ["s.toml"], "runs": 1, "steps": 3, "policies": ["active", "fixed"]}}
 SCENARIO = tomllib.loads((ROOT / "studies/scenarios/prior-off.toml").read_text())
@@ -289,8 +288,10 @@ def test_values_within_their_declared_bounds_load_and_play(folder, data):
     (folder / "s.toml").write_text(_toml(scenario))
     try:
         loaded = config_from_dict(config, file)
-    except ConfigError as exc:  # a rule across keys (p_detect_at_range without falloff, ...)
-        assert_one_line_naming(exc, file, None)
+    except ConfigError as exc:  # a rule across keys, named in the file it is in: the config's (p_detect_at_range
+        # without falloff, ...) or the scenario's (two landmarks given one marker id)
+        scenario_file = str(folder / "s.toml")
+        assert_one_line_naming(exc, scenario_file if str(exc).startswith(f"{scenario_file}: ") else file, None)
         event("refused by a rule across keys")
         return
     event("loaded and played")
