@@ -13,6 +13,7 @@ import fcntl
 import functools
 import json
 import multiprocessing
+import multiprocessing.connection
 import os
 import shutil
 from collections.abc import Callable, Iterable, Iterator
@@ -364,12 +365,19 @@ class ProcessExecutor:
         if self._pool is None:
             return
         if abandon:
-            kill = getattr(self._pool, "kill_workers", None)  # Python >= 3.14
-            if kill is not None:
-                kill()
-            else:
-                for process in list((self._pool._processes or {}).values()):
-                    process.kill()
+            workers = list((self._pool._processes or {}).values())
+            for process in workers:
+                process.kill()
+            # A worker killed while it was sending its result leaves half a message in the result
+            # pipe, and the pool's manager thread waits for the rest for ever: CPython's pool keeps
+            # the pipe's write end open in this process too. Once every worker has ended, closing
+            # that end makes the thread read end-of-file: it marks the pool broken, fails the runs
+            # still pending and ends, so that the shutdown below returns.
+            sentinels = [process.sentinel for process in workers]  # ready once the process has ended
+            ended = multiprocessing.connection.wait(sentinels, timeout=30)
+            writer = getattr(getattr(self._pool, "_result_queue", None), "_writer", None)
+            if writer is not None and len(ended) == len(sentinels):
+                writer.close()
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -91,6 +92,40 @@ def test_a_signalled_study_keeps_finished_runs_stops_its_workers_and_resumes(tmp
     resumed = run_cli("study", str(PAPER), "--out", str(out), "--runs", "8", "--resume", "--no-progress")
     assert resumed.returncode == 0, resumed.stderr
     assert len((out / "summary.csv").read_text().splitlines()) == 1 + 32
+
+
+def _half_a_result_then_die(item: int) -> int:
+    """A pool worker's task: item 0 returns at once; item 1 writes the first bytes of a result
+    message into the pool's result pipe (a header announcing 1 MB, then 100 bytes), as a worker
+    killed while sending its result leaves it, and ends."""
+    if item == 0:
+        return 0
+    time.sleep(0.2)
+    frame = sys._getframe()
+    while "result_queue" not in frame.f_locals:  # concurrent.futures.process._process_worker's
+        frame = frame.f_back
+    os.write(frame.f_locals["result_queue"]._writer.fileno(), struct.pack("!i", 1 << 20) + bytes(100))
+    os._exit(1)
+
+
+def test_an_abandoned_pool_shuts_down_though_a_worker_died_sending_its_result():
+    # SIGTERM to a study kills its workers; one killed while sending its result left half a message
+    # in the result pipe, and the pool's shutdown waited for the rest for ever (1 in ~30 runs of the
+    # signalled-study test on a busy machine).
+    from gazefg.study import ProcessExecutor
+
+    pool = ProcessExecutor(jobs=2)
+    results = pool.imap(_half_a_result_then_die, [0, 1])
+    assert next(results) == 0
+    _wait_for(lambda: any(p.exitcode is not None for p in pool._pool._processes.values()), 60,
+              "the worker of item 1 to end")
+    stopped = threading.Event()
+    threading.Thread(target=lambda: (pool.shutdown(abandon=True), stopped.set()), daemon=True).start()
+    try:
+        assert stopped.wait(60), "shutdown(abandon=True) still waits 60 s after the workers ended"
+    finally:
+        if not stopped.is_set():  # unstick the pool's thread, or the test session would hang at exit
+            pool._pool._result_queue._writer.close()
 
 
 def test_workers_of_a_killed_study_die_with_it(tmp_path):
