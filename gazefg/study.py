@@ -16,6 +16,7 @@ import multiprocessing
 import multiprocessing.connection
 import os
 import shutil
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import ExitStack, contextmanager
@@ -373,10 +374,13 @@ class ProcessExecutor:
             # the pipe's write end open in this process too. Once every worker has ended, closing
             # that end makes the thread read end-of-file: it marks the pool broken, fails the runs
             # still pending and ends, so that the shutdown below returns.
-            sentinels = [process.sentinel for process in workers]  # ready once the process has ended
-            ended = multiprocessing.connection.wait(sentinels, timeout=30)
+            running = [process.sentinel for process in workers]  # ready once the process has ended
+            deadline = time.monotonic() + 30.0
+            while running and deadline > time.monotonic():  # wait() returns when any one is ready
+                ended = multiprocessing.connection.wait(running, timeout=deadline - time.monotonic())
+                running = [sentinel for sentinel in running if sentinel not in ended]
             writer = getattr(getattr(self._pool, "_result_queue", None), "_writer", None)
-            if writer is not None and len(ended) == len(sentinels):
+            if writer is not None and not running:
                 writer.close()
         self._pool.shutdown(wait=True, cancel_futures=True)
 

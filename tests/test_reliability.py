@@ -97,9 +97,11 @@ def test_a_signalled_study_keeps_finished_runs_stops_its_workers_and_resumes(tmp
 def _half_a_result_then_die(item: int) -> int:
     """A pool worker's task: item 0 returns at once; item 1 writes the first bytes of a result
     message into the pool's result pipe (a header announcing 1 MB, then 100 bytes), as a worker
-    killed while sending its result leaves it, and ends."""
+    killed while sending its result leaves it, and ends; item 2 runs for a minute."""
     if item == 0:
         return 0
+    if item == 2:
+        time.sleep(60)
     time.sleep(0.2)
     frame = sys._getframe()
     while "result_queue" not in frame.f_locals:  # concurrent.futures.process._process_worker's
@@ -115,7 +117,7 @@ def test_an_abandoned_pool_shuts_down_though_a_worker_died_sending_its_result():
     from gazefg.study import ProcessExecutor
 
     pool = ProcessExecutor(jobs=2)
-    results = pool.imap(_half_a_result_then_die, [0, 1])
+    results = pool.imap(_half_a_result_then_die, [0, 1, 2])  # the other worker is killed mid-run
     assert next(results) == 0
     _wait_for(lambda: any(p.exitcode is not None for p in pool._pool._processes.values()), 60,
               "the worker of item 1 to end")
