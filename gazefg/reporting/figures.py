@@ -137,7 +137,8 @@ def save_figure(fig: Figure, path: Path, pdf: bool = False) -> list[Path]:
     # rendered in memory, then written atomically (a full disk leaves no half figure)
     for file in written:
         buffer = io.BytesIO()
-        options = {"dpi": 120} if file.suffix == ".png" else {}
+        # zlib level 1: the same pixels as the default (6), ~10 % more bytes, a third less time
+        options = {"dpi": 120, "pil_kwargs": {"compress_level": 1}} if file.suffix == ".png" else {}
         fig.savefig(buffer, format=file.suffix[1:], **options)
         write_atomic(file, buffer.getvalue())
     return written
@@ -260,7 +261,7 @@ def modes(results: Results, scenario: str, folder: Path, run: int = 0,
     return written
 
 
-#: The study's figures, by name: each draws one scenario's.
+#: The study's figures, by name: each draws one scenario's (costliest first: every run's path).
 FIGURES = {"trajectories": trajectories, "entropy": entropy, "modes": modes}
 
 
@@ -274,9 +275,11 @@ def figure_drawings(results: Results, pdf: bool = False,
     into ``OUT/figures`` (PNG, and as PDF too if ``pdf``), as drawings for :func:`draw`."""
     folder = results.out / "figures"
     folder.mkdir(exist_ok=True)
+    # by figure, then scenario: the costliest kind (:data:`FIGURES` order) is handed out first, so
+    # that the workers end together
     return [functools.partial(figure, results, scenario, folder, pdf=pdf)
-            for scenario in dict.fromkeys(g[0] for g in results.groups())
-            for name, figure in FIGURES.items() if only is None or name in only]
+            for name, figure in FIGURES.items() if only is None or name in only
+            for scenario in dict.fromkeys(g[0] for g in results.groups())]
 
 
 def draw_all(results: Results, pdf: bool = False,
