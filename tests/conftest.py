@@ -45,6 +45,24 @@ def paper_config():
 
 
 @pytest.fixture
+def mixed_landmark_study(paper_config, tmp_path) -> Path:
+    """A finished study in ``tmp_path`` of a two-landmark scenario ("two") beside the paper's
+    four-landmark prior-off: the fixed policy, one run each, five steps (inline)."""
+    from dataclasses import replace
+
+    from gazefg.scenario import scenario_from_dict
+    from gazefg.study import run_study
+
+    two = scenario_from_dict({"name": "two", "landmark": [
+        {"true": [1.0, 0.0], "prior_mean": [1.0, 0.1], "prior_var": 0.1},
+        {"true": [2.0, 0.5], "prior_mean": [2.0, 0.4], "prior_var": 0.1}]})
+    config = replace(paper_config, scenarios=(two, paper_config.scenarios[0]),
+                     study=replace(paper_config.study, steps=5, policies=["fixed"]))
+    run_study(config, tmp_path, runs=1, executor="inline", progress=False)
+    return tmp_path
+
+
+@pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
 

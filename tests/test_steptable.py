@@ -160,18 +160,8 @@ def test_an_older_studys_csv_runs_are_resumed_and_read(tmp_path):
     assert done.returncode == 2 and "147 step rows, its summary says 150" in done.stderr
 
 
-def test_a_study_of_scenarios_with_other_landmark_counts_has_their_union(paper_config, tmp_path):
-    from dataclasses import replace
-
-    from gazefg.scenario import scenario_from_dict
-
-    two = scenario_from_dict({"name": "two", "landmark": [
-        {"true": [1.0, 0.0], "prior_mean": [1.0, 0.1], "prior_var": 0.1},
-        {"true": [2.0, 0.5], "prior_mean": [2.0, 0.4], "prior_var": 0.1}]})
-    config = replace(paper_config, scenarios=(two, paper_config.scenarios[0]),
-                     study=replace(paper_config.study, steps=5, policies=["fixed"]))
-    run_study(config, tmp_path, runs=1, executor="inline", progress=False)
-    results = load_results(tmp_path)
+def test_a_study_of_scenarios_with_other_landmark_counts_has_their_union(mixed_landmark_study):
+    results = load_results(mixed_landmark_study)
     small, paper = results.runs[("two", "fixed", "ekf", 0)], results.runs[("prior-off", "fixed", "ekf", 0)]
     assert np.isnan(small["l4_sxy"]).all() and np.isfinite(paper["l4_sxy"]).all()
     assert small["visited_2"].dtype == bool

@@ -371,19 +371,13 @@ def test_figures_of_scenarios_whose_names_hold_a_dot_do_not_overwrite_each_other
         "entropy_off.v1.pdf", "entropy_off.v1.png", "entropy_off.v2.pdf", "entropy_off.v2.png"]
 
 
-def test_tables_of_scenarios_with_different_landmark_counts(paper_config, tmp_path, capsys):
+def test_tables_of_scenarios_with_different_landmark_counts(mixed_landmark_study, capsys):
     """A two-landmark scenario beside the paper's four: its printed table has no L3/L4 columns, and
     the Markdown table pads its rows to the header, so every row has as many cells."""
     from gazefg.reporting import load_results
     from gazefg.reporting.tables import group_table, print_table, write_tables
-    from gazefg.scenario import scenario_from_dict
 
-    two = scenario_from_dict({"name": "two", "landmark": [
-        {"true": [1.0, 0.0], "prior_mean": [1.0, 0.1], "prior_var": 0.1},
-        {"true": [2.0, 0.5], "prior_mean": [2.0, 0.4], "prior_var": 0.1}]})
-    config = replace(paper_config, scenarios=(two, paper_config.scenarios[0]),
-                     study=replace(paper_config.study, steps=5, policies=["fixed"]))
-    run_study(config, tmp_path, runs=1, executor="inline", progress=False)
+    tmp_path = mixed_landmark_study
     results = load_results(tmp_path)
     rows = group_table(results)
     print_table(results, rows)
