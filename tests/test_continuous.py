@@ -216,3 +216,22 @@ def test_the_continuous_study_config_loads_and_its_script_reports_a_tiny_study(t
     missing = subprocess.run([sys.executable, "studies/continuous.py", str(tmp_path / "none")], capture_output=True,
                              text=True, cwd=ROOT)
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1 and "holds no study results" in missing.stderr
+
+
+def test_the_continuous_search_study_runs_both_gazes_on_the_particle_belief(tmp_path):
+    """studies/continuous-search.toml: the continuous-gaze comparison on the joint particle belief with
+    the search-aware navigation; a tiny version runs both policies."""
+    from gazefg.config import load_config
+    from gazefg.reporting import load_results
+    from gazefg.study import run_study
+
+    config = load_config(ROOT / "studies" / "continuous-search.toml")
+    assert config.build_rig().continuous is not None and config.study.runs == 300
+    assert config.study.estimators == ["particles-joint"] and config.study.policies == ["active", "active-continuous"]
+    small = dataclasses.replace(config, study=dataclasses.replace(config.study, runs=1, steps=3),
+                                scenarios=config.scenarios[:1])
+    run_study(small, tmp_path, executor="inline", progress=False)
+    runs = load_results(tmp_path).runs
+    modes, angles = runs[("prior-off", "active", "particles-joint", 0)], runs[("prior-off", "active-continuous",
+                                                                                "particles-joint", 0)]
+    assert set(modes["mode"]) <= set("abcdef") and len(angles["gaze1_deg"]) == 3
