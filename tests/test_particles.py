@@ -250,10 +250,63 @@ def test_a_non_detection_moves_the_joint_marginal_out_of_the_cone():
 
 @pytest.mark.parametrize("params, key", [({"poses": 0}, "poses"), ({"particles": 0}, "particles"),
                                          ({"reward_points": 0}, "reward_points"), ({"resample_below": 2.0}, "resample_below"),
-                                         ({"kernel_below": 1.5}, "kernel_below")])
+                                         ({"kernel_below": 1.5}, "kernel_below"), ({"pose_kernel": -0.5}, "pose_kernel"),
+                                         ({"pose_kernel": 11.0}, "pose_kernel")])
 def test_joint_bad_parameters_name_their_key(params, key):
     with pytest.raises(ConfigError, match=key):
         joint([[1.0, 0.0]], [np.eye(2)], **params)
+
+
+def _weighted_pose_moments(poses, w):
+    heading = math.atan2(w @ np.sin(poses[:, 2]), w @ np.cos(poses[:, 2]))
+    d = poses - np.array([w @ poses[:, 0], w @ poses[:, 1], heading])
+    d[:, 2] = (d[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return d, np.einsum("p,pd,pe->de", w, d, d)
+
+
+@pytest.mark.parametrize("heading", [0.3, math.pi - 0.01], ids=["ahead", "across ±π"])
+def test_the_pose_kernel_regularises_the_resampled_poses(heading):
+    """Regularised pose resampling: the resampled poses keep the weighted mean and take the weighted
+    covariance Σ plus the kernel's k·h²·Σ (h² Silverman's for three dimensions), within Monte-Carlo
+    error (2 000 poses, k = 4: 4 standard errors of the mean, each covariance entry within
+    0.1·σ_i·σ_j); headings that straddle ±π are a small spread, not a 2π one. Without the kernel the
+    poses are copies of the old ones."""
+    from gazefg.estimators.particles import silverman_h2
+
+    P, k = 2000, 4.0
+    rng = np.random.default_rng(3)
+    poses = np.column_stack((rng.normal(1.0, 0.2, P), rng.normal(-0.5, 0.1, P), rng.normal(heading, 0.05, P)))
+    log_w = rng.normal(0.0, 1.0, P)
+    w = np.exp(log_w - log_w.max())
+    w /= w.sum()
+    _, want = _weighted_pose_moments(poses, w)
+    want = (1.0 + k * silverman_h2(P, dim=3)) * want
+    for kernel in (k, 0.0):
+        belief = joint([[1.0, 0.0]], [np.eye(2) * 0.1], poses=P, particles=4, pose_kernel=kernel)
+        belief._poses, belief._log_pose_w = poses.copy(), np.log(w)
+        belief._resample_poses()
+        after = belief._poses
+        if kernel == 0.0:
+            assert set(map(tuple, after)) <= set(map(tuple, poses))
+            continue
+        uniform = np.full(P, 1.0 / P)
+        d, got = _weighted_pose_moments(after, uniform)
+        mean_shift = np.mean(d, axis=0)
+        assert np.all(np.abs(mean_shift) < 4 * np.sqrt(np.diag(want) / P))
+        scale = np.sqrt(np.outer(np.diag(want), np.diag(want)))  # each entry against σ_i σ_j
+        np.testing.assert_allclose(got / scale, want / scale, atol=0.1)
+        assert len(np.unique(after[:, 0])) == P and np.all(np.isfinite(after))
+
+
+def test_the_pose_kernel_changes_nothing_until_the_poses_are_resampled():
+    """pose_kernel acts only in the pose resampling: a belief that never resamples its poses (one
+    weak look) is the same with and without it, to the bit."""
+    rig = Rig.paper()
+    a, b = (joint([[1.5, 0.0]], [np.eye(2) * 0.04], poses=64, particles=32, pose_kernel=k) for k in (0.0, 1.0))
+    for belief in (a, b):
+        belief.predict(Control(0.1, 0.05), 1.0)
+        belief.update([Observation(0, "stereo", np.array([1.4, 0.0]), np.eye(2) * 4.0, (0, 1))], None)
+    assert np.array_equal(a._poses, b._poses) and np.array_equal(a.landmarks()[0], b.landmarks()[0])
 
 
 def test_the_joint_marginal_is_the_mixtures_covariance():

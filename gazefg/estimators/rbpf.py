@@ -21,7 +21,11 @@ through them bounds the heading error of the landmarks not yet seen.
   density, moved by its Kalman update), so a 0.1° bearing does not leave one point carrying the range.
 - Resampling: a landmark set whose effective size falls below ``resample_below``·M is resampled
   systematically and regularised (Silverman's kernel, as in :mod:`.particles`); the poses likewise,
-  below ``resample_below``·P, each resampled pose taking its landmark sets along.
+  below ``resample_below``·P, each resampled pose taking its landmark sets along. With
+  ``pose_kernel`` > 0 the resampled poses are regularised too: each is moved by a draw from
+  N(0, pose_kernel·h²·Σ_pose) (Σ_pose the weighted pose covariance, h² Silverman's factor for three
+  dimensions), so that a step whose evidence leaves a few poses standing does not leave the heading
+  known to the spread of those few.
 - Recovery: as in :mod:`.particles` — an observation far from every point of every pose's set
   reseeds half of each set from the observation (an observation some pose explains is evidence for
   that pose, not a failure), and a non-detection a pose's set held all but impossible spreads that
@@ -38,15 +42,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Annotated
 
 import numpy as np
 
 from .._fastpath import shallow_copy
 from ..belief import BeliefBase, as_prior, check_control_cov, check_scored
-from ..models import PAPER_CONTROL_COV, control_noise_root, effective_control_cov, gaussian_entropy
+from ..models import PAPER_CONTROL_COV, control_noise_root, effective_control_cov, gaussian_entropy, wrap_angle
 from ..reward.particles import particle_information_gains
 from ..rig import Look, Rig
-from ..schema import Positive, Probability, checked
+from ..schema import Check, Positive, Probability, checked
 from ..sensing import DETECTION_FLOOR, detection_log_likelihood, outcome_log_likelihood
 from ..types import Control, Observation
 from .particles import (
@@ -61,6 +66,12 @@ from .particles import (
 )
 
 __all__ = ["JointParticleBelief"]
+
+#: ``pose_kernel``'s bounds: a multiple of Silverman's bandwidth.
+KernelScale = Annotated[float, Check(ge=0, le=10)]
+#: Added to the diagonal of the pose covariance the pose kernel is drawn from (m², m², rad²): a
+#: kernel exists when every pose particle is the same.
+POSE_COV_FLOOR = 1e-12
 
 
 def _logsumexp(a: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -87,17 +98,19 @@ class JointParticleBelief(BeliefBase):
             ``weighted_points`` use (a systematic subsample; ≥ 1).
         recovery_sigma: an observation farther than this many standard deviations from every point
             of every pose's set reseeds half of the sets (> 0).
+        pose_kernel: the scale of the regularisation kernel on resampled poses, a multiple of
+            Silverman's bandwidth (0: none, plain systematic resampling; 1: Silverman's), in [0, 10].
     """
 
     def __init__(self, prior_means: np.ndarray, prior_covs: np.ndarray, control_cov: np.ndarray = PAPER_CONTROL_COV,
                  rng: np.random.Generator | None = None, poses: Particles = 32, particles: Particles = 128,
                  resample_below: Fraction = 0.5, kernel_below: Probability = 0.1, reward_points: Particles = 512,
-                 recovery_sigma: Positive = 4.0):
+                 recovery_sigma: Positive = 4.0, pose_kernel: KernelScale = 0.0):
         means, covs = as_prior(prior_means, prior_covs)
         self.control_cov = check_control_cov(control_cov)
         self.n_poses, self.particles, self.reward_points = int(poses), int(particles), int(reward_points)
         self.resample_below, self.recovery_sigma = float(resample_below), float(recovery_sigma)
-        self.kernel_below = float(kernel_below)
+        self.kernel_below, self.pose_kernel = float(kernel_below), float(pose_kernel)
         self._rng = np.random.default_rng(0) if rng is None else rng
         from .particles import ParticleSets
 
@@ -243,10 +256,19 @@ class JointParticleBelief(BeliefBase):
         if 1.0 / float(w @ w) >= self.resample_below * self.n_poses:
             return
         index = systematic_indices(w[None], self._rng)[0]
-        self._poses = self._poses[index]
+        if self.pose_kernel > 0.0:
+            heading = math.atan2(float(w @ np.sin(self._poses[:, 2])), float(w @ np.cos(self._poses[:, 2])))
+            d = self._poses - np.array([w @ self._poses[:, 0], w @ self._poses[:, 1], heading])
+            d[:, 2] = wrap_angle(d[:, 2])
+            cov = np.einsum("p,pd,pe->de", w, d, d) + POSE_COV_FLOOR * np.eye(3)
+            kernel = np.linalg.cholesky(self.pose_kernel * silverman_h2(self.n_poses, dim=3) * cov)
+            self._poses = self._poses[index] + self._rng.standard_normal((self.n_poses, 3)) @ kernel.T
+            self._local = None  # every pose moved
+        else:
+            self._poses = self._poses[index]
+            self._local = None if self._local is None else self._local[index]
         self._points = self._points[index]
         self._log_w = self._log_w[index]
-        self._local = None if self._local is None else self._local[index]
         self._log_pose_w = np.full(self.n_poses, -math.log(self.n_poses))
 
     @property
