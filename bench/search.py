@@ -11,7 +11,8 @@ In one run and under the same load, medians of this thread's CPU time with one B
 - **a ``lookahead`` decision** at the horizon the search study ships (see ``studies/search.toml``), on
   both particle beliefs, against the myopic decision of the same belief;
 - **one estimator step** (update with the step's look, then predict; N = 4 landmarks) of
-  ``particles`` and ``particles-joint``, against the EKF's: with what the world sees after 24 steps
+  ``particles`` and ``particles-joint`` (at its defaults, and at ``studies/search.toml``'s settings),
+  against the EKF's: with what the world sees after 24 steps
   in mode a (three stereo pairs of one landmark, the non-detection of the others), and a *recovery
   step* with the view from the course's start, which no particle explains (half a set redrawn);
 - **start-up**: the CPU seconds of importing the MI's compiled kernel (numba) in a fresh interpreter,
@@ -158,7 +159,10 @@ def main() -> None:
 
     print(f"one step (update with the look + predict, N = 4), CPU time: {'estimator':>16} {'step [ms]':>10} "
           f"{'recovery step [ms]':>19}")
-    for name, params in {"ekf": {}, **estimators}.items():
+    # the joint belief at its defaults (32 poses × 128 points) and at studies/search.toml's settings
+    shipped = {"particles-joint@search.toml": search["estimators"]["particles-joint"]}
+    for label, params in {"ekf": {}, **estimators, **shipped}.items():
+        name = label.split("@")[0]
         # after 24 steps mode a sees the fourth landmark in all three cameras (three stereo pairs), the
         # others not; the world's view at its start, 24 steps away from the belief, no particle explains
         belief, rig, observations = driven_belief(config, name, params, steps=24)
@@ -177,9 +181,9 @@ def main() -> None:
         copy_only = median_ms(lambda: belief.copy(), 200 // reps)
         t = median_ms(lambda: step(observations), 100 // reps) - copy_only
         t_far = median_ms(lambda: step(far), 100 // reps) - copy_only
-        results["step"][name] = {"step_ms": t, "recovery_step_ms": t_far,
-                                 "observed": [[o.landmark, o.kind] for o in observations]}
-        print(f"{'':59}{name:>16} {t:>10.3f} {t_far:>19.3f}")
+        results["step"][label] = {"step_ms": t, "recovery_step_ms": t_far, "params": params,
+                                  "observed": [[o.landmark, o.kind] for o in observations]}
+        print(f"{'':47}{label:>28} {t:>10.3f} {t_far:>19.3f}")
 
     results["start_up"] = start_up_seconds()
     print("start-up, CPU seconds: import gazefg.estimators {package_import_s:.2f}, the MI kernel compiled "
