@@ -48,7 +48,13 @@ import numpy as np
 
 from .._fastpath import shallow_copy
 from ..belief import BeliefBase, as_prior, check_control_cov, check_scored
-from ..models import PAPER_CONTROL_COV, control_noise_root, effective_control_cov, gaussian_entropy, wrap_angle
+from ..models import (
+    PAPER_CONTROL_COV,
+    control_noise_root,
+    effective_control_cov,
+    gaussian_entropy,
+    wrap_angle,
+)
 from ..reward.particles import particle_information_gains
 from ..rig import Look, Rig
 from ..schema import Check, Positive, Probability, checked
