@@ -301,7 +301,6 @@ def test_the_pose_kernel_regularises_the_resampled_poses(heading):
 def test_the_pose_kernel_changes_nothing_until_the_poses_are_resampled():
     """pose_kernel acts only in the pose resampling: a belief that never resamples its poses (one
     weak look) is the same with and without it, to the bit."""
-    rig = Rig.paper()
     a, b = (joint([[1.5, 0.0]], [np.eye(2) * 0.04], poses=64, particles=32, pose_kernel=k) for k in (0.0, 1.0))
     for belief in (a, b):
         belief.predict(Control(0.1, 0.05), 1.0)
